@@ -1,0 +1,1 @@
+"""G2P learner: motor babbling, per-leg inverse maps, refinement; MCAP recorder, replay and report."""

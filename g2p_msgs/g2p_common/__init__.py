@@ -1,0 +1,1 @@
+"""Helpers shared by the G2P packages."""

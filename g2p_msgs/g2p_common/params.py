@@ -1,0 +1,136 @@
+"""Declare a node's parameters once, from a frozen dataclass, and keep it up to date.
+
+A node describes its parameters as a frozen dataclass whose fields carry defaults (and,
+optionally, ``metadata={"doc": ..., "dynamic": True}``). :class:`ParamBinder` declares one
+ROS parameter per field, builds the dataclass from the values given at start, checks every
+later ``ros2 param set`` with the node's ``validate`` function before it is accepted (a bad
+value is refused with the validator's reason), and hands the new dataclass to ``on_change``
+after it is accepted. Fields not marked dynamic are read-only after start.
+"""
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any, Generic, TypeVar
+
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+C = TypeVar("C")
+
+_ARRAY_TYPES = {
+    float: ParameterType.PARAMETER_DOUBLE_ARRAY,
+    int: ParameterType.PARAMETER_INTEGER_ARRAY,
+    str: ParameterType.PARAMETER_STRING_ARRAY,
+    bool: ParameterType.PARAMETER_BOOL_ARRAY,
+}
+_SCALAR_TYPES = {
+    float: ParameterType.PARAMETER_DOUBLE,
+    int: ParameterType.PARAMETER_INTEGER,
+    str: ParameterType.PARAMETER_STRING,
+    bool: ParameterType.PARAMETER_BOOL,
+}
+
+
+def _field_kind(field: dataclasses.Field, default: Any) -> tuple[int, type | None]:
+    """ROS parameter type of a field, and the element type for arrays."""
+    if isinstance(default, tuple):
+        elem = field.metadata.get("elem")
+        if elem is None:
+            if not default:
+                raise TypeError(f"field {field.name}: an empty tuple default needs metadata elem=")
+            elem = type(default[0])
+        return _ARRAY_TYPES[elem], elem
+    return _SCALAR_TYPES[type(default)], None
+
+
+def _coerce(value: Any, default: Any, elem: type | None) -> Any:
+    """Turn a parameter value into the dataclass field's Python type."""
+    if elem is not None:
+        return tuple(elem(v) for v in value)
+    if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    return value
+
+
+class ParamBinder(Generic[C]):
+    """Bind a frozen dataclass of settings to a node's ROS parameters.
+
+    Args:
+        node: the node that owns the parameters.
+        defaults: an instance of the settings dataclass holding the defaults.
+        validate: raises ValueError with a reason if a candidate config is not acceptable.
+        on_change: called with the new config after a runtime change was accepted.
+
+    Raises:
+        ValueError: if the values given at start do not pass ``validate`` (the node should
+            not come up with a bad configuration).
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        defaults: C,
+        validate: Callable[[C], None] | None = None,
+        on_change: Callable[[C], None] | None = None,
+    ) -> None:
+        if not dataclasses.is_dataclass(defaults):
+            raise TypeError("defaults must be a dataclass instance")
+        self._node = node
+        self._validate = validate or (lambda cfg: None)
+        self._on_change = on_change
+        self._fields: dict[str, tuple[dataclasses.Field, Any, type | None]] = {}
+        values: dict[str, Any] = {}
+        for field in dataclasses.fields(defaults):
+            default = getattr(defaults, field.name)
+            ptype, elem = _field_kind(field, default)
+            dynamic = bool(field.metadata.get("dynamic", False))
+            descriptor = ParameterDescriptor(
+                name=field.name,
+                type=ptype,
+                description=field.metadata.get("doc", ""),
+                read_only=not dynamic,
+            )
+            declared = node.declare_parameter(
+                field.name, list(default) if elem is not None else default, descriptor
+            )
+            self._fields[field.name] = (field, default, elem)
+            values[field.name] = _coerce(declared.value, default, elem)
+        config = dataclasses.replace(defaults, **values)
+        self._validate(config)
+        self._config: C = config
+        self._pending: C | None = None
+        node.add_on_set_parameters_callback(self._on_set)
+        node.add_post_set_parameters_callback(self._post_set)
+
+    @property
+    def config(self) -> C:
+        """The current, validated settings."""
+        return self._config
+
+    def _candidate(self, params: list[Parameter]) -> C:
+        changes = {}
+        for p in params:
+            if p.name not in self._fields:
+                continue  # e.g. use_sim_time, handled by rclpy
+            _, default, elem = self._fields[p.name]
+            changes[p.name] = _coerce(p.value, default, elem)
+        return dataclasses.replace(self._config, **changes)
+
+    def _on_set(self, params: list[Parameter]) -> SetParametersResult:
+        try:
+            candidate = self._candidate(params)
+            self._validate(candidate)
+        except (ValueError, TypeError) as exc:
+            self._node.get_logger().warning(f"parameter change refused: {exc}")
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._pending = candidate
+        return SetParametersResult(successful=True)
+
+    def _post_set(self, params: list[Parameter]) -> None:
+        if self._pending is None or not any(p.name in self._fields for p in params):
+            return
+        self._config, self._pending = self._pending, None
+        if self._on_change is not None:
+            self._on_change(self._config)

@@ -1,0 +1,7 @@
+# Kinematics of the eight joints at one instant: angle (rad), angular velocity (rad/s)
+# and angular acceleration (rad/s^2), in the joint order of the interface contract.
+std_msgs/Header header
+string[] joint_names
+float64[] position
+float64[] velocity
+float64[] acceleration

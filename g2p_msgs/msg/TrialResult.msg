@@ -1,0 +1,19 @@
+# Outcome of one refinement trial.
+std_msgs/Header header
+# Numbered on across calls: trial 1 runs the map trained on babbling alone, trial k the
+# map retrained after trials 1..k-1.
+uint32 trial
+# Task kind, e.g. "trot" or "orbit".
+string kind
+builtin_interfaces/Time start
+builtin_interfaces/Time end
+# Per-joint RMSE (rad) of the joint angles over the last half of the trial, 8 values.
+float64[] rmse
+float64 rmse_mean
+# Samples in the data set after this trial's data were appended.
+uint32 dataset_size
+# Training loss (mean squared error on scaled activations) after retraining.
+float64 train_loss
+float64 train_seconds
+# Whether position-error feedback was on during the trial.
+bool feedback

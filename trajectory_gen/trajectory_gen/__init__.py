@@ -1,0 +1,1 @@
+"""Cyclic joint-space tasks (trot, closed orbits) for the quadruped's legs."""
