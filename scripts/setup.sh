@@ -28,6 +28,11 @@ else
   MODE=wheels
 fi
 
+# One set-up at a time per checkout (tests and scripts may call this concurrently).
+mkdir -p "$REPO/log"
+exec 9>"$REPO/log/.setup.lock"
+flock 9
+
 # --- 1. Python and venv -------------------------------------------------------------
 CURRENT_STEP="venv"
 if [ "$MODE" = system ]; then
