@@ -1,0 +1,287 @@
+"""PI control of the twelve tendon tensions: activation in, amplifier voltage out.
+
+Pure module (numpy only, no rclpy): the ``tension_controller`` node wires it to topics, and
+in-process experiments (plant + controller + learner without ROS) use it directly.
+
+Per tendon i, at each control step of length dt:
+
+    setpoint_n  = pretension_n + a_i * (max_tension_n - pretension_n)      a_i clipped to [0, 1]
+    error_n     = setpoint_n - measured tension
+    command_v   = feedforward_v_per_n * setpoint_n + kp * error_n + integral_v
+    integral_v += ki * error_n * dt           (only if that does not push a saturated output further)
+
+The feed-forward is the inverse of the drive's static gain: 0.2 A/V * 0.026 N m/A / 5 mm =
+1.04 N/V, so about 0.96 V per newton (+10 V = 10.4 N stall tension). The command is then clamped
+to [pretension floor, max_voltage_v], where the floor is the feed-forward voltage of the
+pretension: a tendon can only pull, a negative voltage would only unwind the spool, so the
+output never drops below what holds the minimal pre-tension and the tendons never go slack.
+``max_voltage_v`` and ``min_voltage_v`` are the amplifier's input range (+-10 V). An optional
+slew limit bounds the change of the command per second.
+
+Anti-windup is by conditional integration plus a bound on the integral term: the integrator
+does not grow while the output is saturated in the direction the error pushes, and its
+contribution never exceeds the amplifier's span.
+
+:class:`TensionController` adds the bookkeeping a node needs: input checks (out-of-range
+activations clipped and counted; NaN or wrong length rejected and counted, the last good value
+held), and the watchdog (no activation for ``watchdog_timeout_s`` -> zero volts, integrators
+reset). Times are whatever clock the caller uses (sim time in simulation), in seconds.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from g2p_common.names import N_TENDONS
+from g2p_common.validate import BadArrayError, finite_array
+
+AMPLIFIER_A_PER_V = 0.2
+MOTOR_NM_PER_A = 0.026
+SPOOL_RADIUS_M = 0.005
+DRIVE_N_PER_V = AMPLIFIER_A_PER_V * MOTOR_NM_PER_A / SPOOL_RADIUS_M
+"""Static tension per amplifier volt of a stalled motor on a taut tendon: 1.04 N/V."""
+
+
+@dataclass(frozen=True)
+class TensionPIConfig:
+    """Gains and limits of the tension PI, the same for all twelve tendons.
+
+    Attributes:
+        kp_v_per_n: proportional gain (V per N of error).
+        ki_v_per_n_s: integral gain (V per N s of error).
+        feedforward_v_per_n: static feed-forward gain (V per N of setpoint); 0 disables it.
+        pretension_n: tension at activation 0, and the floor of the command (N).
+        max_tension_n: tension at activation 1 (N).
+        min_voltage_v, max_voltage_v: the amplifier's input range (V).
+        slew_rate_v_per_s: the largest change of a command per second; 0 = no limit.
+        max_dt_s: a control step longer than this (a pause, a stall) is integrated as this long.
+
+    Raises:
+        ValueError: if a value is not finite, a gain is negative, or the limits are inconsistent
+            (pretension must be >= 0 and below max_tension; the pretension's feed-forward
+            voltage must fit in the amplifier's range).
+    """
+
+    kp_v_per_n: float = 0.3
+    ki_v_per_n_s: float = 8.0
+    feedforward_v_per_n: float = 1.0 / DRIVE_N_PER_V
+    pretension_n: float = 0.3
+    max_tension_n: float = 10.0
+    min_voltage_v: float = -10.0
+    max_voltage_v: float = 10.0
+    slew_rate_v_per_s: float = 0.0
+    max_dt_s: float = 0.05
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if not math.isfinite(value):
+                raise ValueError(f"{name} must be finite, got {value}")
+        for name in ("kp_v_per_n", "ki_v_per_n_s", "feedforward_v_per_n", "slew_rate_v_per_s"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not self.max_dt_s > 0:
+            raise ValueError(f"max_dt_s must be > 0, got {self.max_dt_s}")
+        if not 0 <= self.pretension_n < self.max_tension_n:
+            raise ValueError(
+                f"need 0 <= pretension_n < max_tension_n, got {self.pretension_n} and {self.max_tension_n}"
+            )
+        if not self.min_voltage_v < self.max_voltage_v:
+            raise ValueError(f"need min_voltage_v < max_voltage_v, got {self.min_voltage_v}, {self.max_voltage_v}")
+        if not self.min_voltage_v <= self.floor_v <= self.max_voltage_v:
+            raise ValueError(
+                f"the pretension's feed-forward voltage {self.floor_v:.3f} V is outside the amplifier range "
+                f"[{self.min_voltage_v}, {self.max_voltage_v}] V; lower pretension_n or feedforward_v_per_n"
+            )
+
+    @property
+    def floor_v(self) -> float:
+        """The lowest command: the feed-forward voltage that holds the pretension (V)."""
+        return self.feedforward_v_per_n * self.pretension_n
+
+    def setpoint_n(self, activation: np.ndarray) -> np.ndarray:
+        """Tension setpoints (N) for activations already clipped to [0, 1]."""
+        return self.pretension_n + activation * (self.max_tension_n - self.pretension_n)
+
+
+class TensionPI:
+    """Twelve independent PI loops with feed-forward, anti-windup, clamping and a slew limit.
+
+    Args:
+        config: gains and limits.
+        n: number of tendons (12 on the robot).
+    """
+
+    def __init__(self, config: TensionPIConfig, n: int = N_TENDONS) -> None:
+        self.n = n
+        self.config = config
+        self.reset()
+
+    def reset(self) -> None:
+        """Zero the integrators; the next command starts from no previous output."""
+        self.integral_v = np.zeros(self.n)
+        self.last_command_v: np.ndarray | None = None
+
+    def set_config(self, config: TensionPIConfig) -> None:
+        """Change gains or limits at run time; the integral is re-bounded to the new limits."""
+        self.config = config
+        bound = config.max_voltage_v - config.min_voltage_v
+        np.clip(self.integral_v, -bound, bound, out=self.integral_v)
+
+    def step(self, activation: np.ndarray, tension_n: np.ndarray | None, dt_s: float) -> np.ndarray:
+        """One control step.
+
+        Args:
+            activation: (n,) activations, already checked finite and clipped to [0, 1].
+            tension_n: (n,) measured tensions (N), or None before any measurement arrived
+                (then the command is feed-forward only and the integrators hold).
+            dt_s: time since the previous step (s); clamped to [0, max_dt_s].
+
+        Returns:
+            (n,) amplifier voltages (V), a new array.
+        """
+        cfg = self.config
+        dt = min(max(dt_s, 0.0), cfg.max_dt_s)
+        setpoint = cfg.setpoint_n(activation)
+        base = cfg.feedforward_v_per_n * setpoint
+        lo, hi = cfg.floor_v, cfg.max_voltage_v
+        if tension_n is None:
+            command = base + self.integral_v
+        else:
+            error = setpoint - tension_n
+            proportional = cfg.kp_v_per_n * error
+            trial = self.integral_v + cfg.ki_v_per_n_s * error * dt
+            unsat = base + proportional + trial
+            # Conditional integration: hold the integrator where the output is saturated and the
+            # error pushes it further into saturation.
+            winding = ((unsat > hi) & (error > 0)) | ((unsat < lo) & (error < 0))
+            self.integral_v = np.where(winding, self.integral_v, trial)
+            bound = hi - cfg.min_voltage_v
+            np.clip(self.integral_v, -bound, bound, out=self.integral_v)
+            command = base + proportional + self.integral_v
+        if cfg.slew_rate_v_per_s > 0 and self.last_command_v is not None:
+            max_step = cfg.slew_rate_v_per_s * dt
+            command = np.clip(command, self.last_command_v - max_step, self.last_command_v + max_step)
+        command = np.clip(command, lo, hi)
+        self.last_command_v = command
+        return command.copy()
+
+
+@dataclass
+class ControllerCounters:
+    """What the controller counted since start (for logs and diagnostics)."""
+
+    commands: int = 0
+    activations_clipped: int = 0
+    """Activation messages with at least one value outside [0, 1] (clipped, then used)."""
+    activations_rejected: int = 0
+    """Activation messages refused (NaN, infinite, wrong length); the last good one held."""
+    tensions_rejected: int = 0
+    """Tension measurements refused; the last good one held."""
+    watchdog_trips: int = 0
+    """Times the watchdog zeroed the outputs because activations stopped."""
+    last_error: str = field(default="")
+
+
+class TensionController:
+    """The PI plus input checks and the activation watchdog, as the node uses it.
+
+    Args:
+        config: PI gains and limits.
+        watchdog_timeout_s: silence of activations after which the output is zero (s, > 0).
+        nominal_dt_s: step length assumed for the first step after (re)start (s, > 0),
+            normally 1 / control_rate.
+
+    Raises:
+        ValueError: on a non-positive timeout or step.
+    """
+
+    def __init__(self, config: TensionPIConfig, watchdog_timeout_s: float = 0.1,
+                 nominal_dt_s: float = 0.01, n: int = N_TENDONS) -> None:
+        if not (math.isfinite(watchdog_timeout_s) and watchdog_timeout_s > 0):
+            raise ValueError(f"watchdog_timeout_s must be > 0, got {watchdog_timeout_s}")
+        if not (math.isfinite(nominal_dt_s) and nominal_dt_s > 0):
+            raise ValueError(f"nominal_dt_s must be > 0, got {nominal_dt_s}")
+        self.n = n
+        self.pi = TensionPI(config, n)
+        self.watchdog_timeout_s = watchdog_timeout_s
+        self.nominal_dt_s = nominal_dt_s
+        self.counters = ControllerCounters()
+        self.activation: np.ndarray | None = None
+        self.tension_n: np.ndarray | None = None
+        self._last_activation_s: float | None = None
+        self._last_step_s: float | None = None
+        self.tripped = True  # no activation yet: outputs are zero
+
+    def set_tension(self, tension: np.ndarray | list[float]) -> bool:
+        """Take a tension measurement (N). Returns False (and counts) if it was refused."""
+        try:
+            self.tension_n = finite_array(tension, self.n, "tendon tension")
+        except BadArrayError as exc:
+            self.counters.tensions_rejected += 1
+            self.counters.last_error = str(exc)
+            return False
+        return True
+
+    def set_activation(self, activation: np.ndarray | list[float], now_s: float) -> bool:
+        """Take an activation command received at ``now_s``.
+
+        Values outside [0, 1] are clipped (the message is counted once). A message with NaN,
+        infinite values or the wrong length is refused and counted, and the last good
+        activation is held; it still counts as a sign of life for the watchdog, since the
+        commander is alive, only wrong.
+
+        Returns:
+            True if the activation was accepted (possibly clipped), False if refused.
+        """
+        self._last_activation_s = now_s
+        try:
+            a = finite_array(activation, self.n, "activation")
+        except BadArrayError as exc:
+            self.counters.activations_rejected += 1
+            self.counters.last_error = str(exc)
+            return False
+        if np.any(a < 0.0) or np.any(a > 1.0):
+            self.counters.activations_clipped += 1
+            np.clip(a, 0.0, 1.0, out=a)
+        self.activation = a
+        return True
+
+    def stale(self, now_s: float) -> bool:
+        """True if no activation arrived within the watchdog timeout before ``now_s``."""
+        return self._last_activation_s is None or now_s - self._last_activation_s > self.watchdog_timeout_s
+
+    def command(self, now_s: float) -> np.ndarray:
+        """The voltages (V) to apply at ``now_s``: the PI output, or zeros if the watchdog tripped.
+
+        Without a good activation yet, or after the watchdog tripped, the output is zero and
+        the integrators are reset; only a good activation received after the trip restarts
+        the outputs, so a restarted commander starts from a clean state.
+        """
+        self.counters.commands += 1
+        if self.activation is None or self.stale(now_s):
+            self._trip()
+            return np.zeros(self.n)
+        if self.tripped or self._last_step_s is None or now_s < self._last_step_s:
+            dt = self.nominal_dt_s  # a (re)start, or the clock jumped back (a reset)
+        else:
+            dt = now_s - self._last_step_s
+        self.tripped = False
+        self._last_step_s = now_s
+        return self.pi.step(self.activation, self.tension_n, dt)
+
+    def watchdog(self, now_s: float) -> bool:
+        """Check the watchdog at ``now_s``; return True if it has just tripped (outputs now zero)."""
+        if not self.tripped and self.stale(now_s):
+            self._trip()
+            return True
+        return False
+
+    def _trip(self) -> None:
+        if not self.tripped:
+            self.counters.watchdog_trips += 1
+        self.tripped = True
+        self.pi.reset()
+        self.activation = None  # only a fresh good activation restarts the outputs
+        self._last_step_s = None
