@@ -78,7 +78,7 @@ def test_from_msg_reorders_joints_and_reads_the_kind():
 
 @pytest.mark.parametrize("mutate, match", [
     (lambda m: setattr(m, "joint_names", m.joint_names[:7]), "8 joints"),
-    (lambda m: setattr(m, "joint_names", ["x"] + m.joint_names[1:]), "8 joints"),
+    (lambda m: setattr(m, "joint_names", ["x", *m.joint_names[1:]]), "8 joints"),
     (lambda m: setattr(m.points[5], "velocities", [0.0] * 7), "velocities has 7"),
     (lambda m: setattr(m.points[5], "accelerations", []), "accelerations has 0"),
     (lambda m: setattr(m, "points", m.points[:1]), "at least 2"),

@@ -6,12 +6,12 @@ import time
 
 import numpy as np
 import pytest
+from conftest import REPO, wait_for
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 from rosnode import TestNode
 from trajectory_msgs.msg import JointTrajectory
 
-from conftest import REPO, wait_for
 from g2p_common.names import JOINT_NAMES
 from g2p_common.qos import LATCHED
 from trajectory_gen.cycle import CycleSampler
@@ -30,7 +30,7 @@ def set_params(tn: TestNode, **values) -> list:
 
 
 def test_latched_cycle_reaches_a_late_joiner_and_matches_the_task(procs):
-    procs.start(NODE + ["--params-file", CONFIG], name="trajectory_generator")
+    procs.start([*NODE, "--params-file", CONFIG], name="trajectory_generator")
     with TestNode("probe_a") as tn:
         wait_for(lambda: tn.node.count_publishers("/trajectory/cycle") > 0, 30, "the cycle publisher")
     time.sleep(1.0)  # the first probe has gone: a new subscriber must still get the cycle
@@ -79,7 +79,7 @@ def test_parameter_change_republishes_and_bad_change_is_refused(procs):
 
 
 def test_start_with_a_task_outside_the_joint_ranges_exits_with_the_reason(procs):
-    proc = procs.start(NODE + ["-p", "offset:=[0.0, 0.1]"], name="trajectory_generator")
+    proc = procs.start([*NODE, "-p", "offset:=[0.0, 0.1]"], name="trajectory_generator")
     proc.wait(60)
     assert proc.returncode == 2
     out = procs.output(proc)

@@ -198,8 +198,8 @@ def test_bad_limits_and_sample_inputs():
 
 def test_scalar_and_vector_samples_agree():
     task = make_task("orbit", features=FEATURES)
-    q, qd, qdd = task.sample(1.1)
+    q, _qd, qdd = task.sample(1.1)
     assert q.shape == (8,)
-    qv, qdv, qddv = task.sample(np.array([1.1]))
+    qv, _qdv, qddv = task.sample(np.array([1.1]))
     np.testing.assert_array_equal(q, qv[0])
     np.testing.assert_array_equal(qdd, qddv[0])
