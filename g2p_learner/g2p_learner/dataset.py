@@ -1,0 +1,337 @@
+"""The learner's data: recorded segments of (angles, activations) and the training pairs built from them.
+
+What is kept is the raw record of every babbling run and refinement trial (a *segment*): the
+tick times, the 8 measured joint angles and the 12 activations sent at each tick. Training
+pairs are derived from it on demand, so nothing is lost if the derivation changes:
+
+- Kinematics: q, q' and q'' come from the measured angles alone, by a Savitzky-Golay filter
+  (a least-squares polynomial fit over a centred window, differentiated analytically). It is
+  non-causal, which is fine offline, and it is the same for simulation and hardware because it
+  sees only the encoder angles. Samples within half a window of a segment's ends are dropped.
+- Pairing: the activation sent at tick i is paired with the kinematics at tick i + lag, since
+  tension (and so acceleration) follows the command only after the tension loop, the motor
+  and the link delay. ``lag_ticks`` = 0 gives the plain G2P pairing.
+- Per leg: leg l's inputs are its (hip, knee) q, q', q'' (6 values, in that order) and its
+  outputs the activations of its three tendons (m0, m1, m2).
+
+Sample weights (for lifelong learning after a plant change) are computed per segment, see
+:class:`Weighting`. Data sets save to and load from a single ``.npz`` file.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from g2p_common.names import LEGS, N_JOINTS, N_TENDONS, leg_joint_indices, leg_tendon_indices
+
+N_LEGS = len(LEGS)
+N_INPUTS = 6
+N_OUTPUTS = 3
+KINDS = ("babble", "trial")
+WEIGHTING_SCHEMES = ("uniform", "recency")
+
+
+def savgol_coefficients(window: int, order: int, deriv: int, dt_s: float) -> np.ndarray:
+    """Convolution weights of a Savitzky-Golay derivative at the window's centre.
+
+    Args:
+        window: odd number of samples in the window (> order).
+        order: degree of the fitted polynomial.
+        deriv: which derivative (0 = smoothed value).
+        dt_s: sample period (s).
+
+    Returns:
+        ``window`` weights w such that ``sum(w[j] * x[i - h + j])`` is the derivative at i
+        (h = window // 2).
+
+    Raises:
+        ValueError: for an even window, a window not larger than the order, or deriv > order.
+    """
+    if window % 2 != 1 or window <= order:
+        raise ValueError(f"smoothing window must be odd and larger than the order, got window={window}, order={order}")
+    if not 0 <= deriv <= order:
+        raise ValueError(f"derivative {deriv} needs a polynomial order >= {deriv}, got {order}")
+    h = window // 2
+    x = np.arange(-h, h + 1, dtype=np.float64)
+    vander = np.vander(x, order + 1, increasing=True)  # window x (order+1)
+    pinv = np.linalg.pinv(vander)  # (order+1) x window: row k gives coefficient of x^k
+    factorial = float(np.prod(np.arange(1, deriv + 1))) if deriv > 0 else 1.0
+    return pinv[deriv] * factorial / dt_s**deriv
+
+
+@dataclass(frozen=True)
+class Smoothing:
+    """The offline differentiator: Savitzky-Golay window (ticks, odd) and polynomial order."""
+
+    window: int = 9
+    order: int = 3
+
+    def validate(self) -> None:
+        savgol_coefficients(self.window, self.order, min(2, self.order), 1.0)
+        if self.order < 2:
+            raise ValueError(f"smoothing order must be >= 2 to give accelerations, got {self.order}")
+
+
+def differentiate(t_s: np.ndarray, q: np.ndarray, smoothing: Smoothing) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Smoothed q, q', q'' of a uniformly sampled series, non-causally.
+
+    Args:
+        t_s: (n,) sample times (s), increasing, nearly uniform.
+        q: (n, k) angles.
+        smoothing: window and order.
+
+    Returns:
+        (q, q', q''), each (n - 2h, k) for the samples i = h .. n-h-1 (h = window // 2).
+
+    Raises:
+        ValueError: if there are fewer samples than one window, the times are not increasing,
+            or the sampling is far from uniform (a gap in the record).
+    """
+    t_s = np.asarray(t_s, dtype=np.float64)
+    q = np.asarray(q, dtype=np.float64)
+    n = t_s.size
+    if n < smoothing.window:
+        raise ValueError(f"a segment needs at least {smoothing.window} samples to differentiate, got {n}")
+    dt = np.diff(t_s)
+    if np.any(dt <= 0):
+        raise ValueError("sample times must increase strictly")
+    dt_s = float(np.median(dt))
+    if np.max(np.abs(dt - dt_s)) > 0.5 * dt_s:
+        raise ValueError(f"sampling is not uniform (median period {dt_s:.4g} s, max deviation "
+                         f"{np.max(np.abs(dt - dt_s)):.4g} s): split the record at gaps")
+    h = smoothing.window // 2
+    out = []
+    for deriv in (0, 1, 2):
+        w = savgol_coefficients(smoothing.window, smoothing.order, deriv, dt_s)
+        # Correlation with w along time for every channel: sum_j w[j] q[i - h + j].
+        windows = np.lib.stride_tricks.sliding_window_view(q, smoothing.window, axis=0)  # (n-2h, k, window)
+        out.append(windows @ w)
+    assert out[0].shape[0] == n - 2 * h
+    return out[0], out[1], out[2]
+
+
+def pairs_from_stream(
+    t_s: np.ndarray,
+    position: np.ndarray,
+    activation: np.ndarray,
+    lag_ticks: int,
+    smoothing: Smoothing,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Training pairs of one continuous record.
+
+    Args:
+        t_s: (n,) tick times (s).
+        position: (n, 8) measured joint angles (rad), contract order.
+        activation: (n, 12) activations sent at those ticks, contract order.
+        lag_ticks: the activation of tick i is paired with the kinematics of tick i + lag.
+        smoothing: the differentiator's settings.
+
+    Returns:
+        X (4, m, 6) per-leg kinematics [q_hip, q_knee, q'_hip, q'_knee, q''_hip, q''_knee] and
+        Y (4, m, 3) per-leg activations [m0, m1, m2]; m may be 0 for a short record.
+
+    Raises:
+        ValueError: on inconsistent shapes, a negative lag, or non-finite values.
+    """
+    t_s = np.asarray(t_s, dtype=np.float64).reshape(-1)
+    position = np.asarray(position, dtype=np.float64)
+    activation = np.asarray(activation, dtype=np.float64)
+    n = t_s.size
+    if position.shape != (n, N_JOINTS) or activation.shape != (n, N_TENDONS):
+        raise ValueError(f"expected positions ({n}, {N_JOINTS}) and activations ({n}, {N_TENDONS}), "
+                         f"got {position.shape} and {activation.shape}")
+    if lag_ticks < 0:
+        raise ValueError(f"lag_ticks must be >= 0, got {lag_ticks}")
+    if not (np.all(np.isfinite(position)) and np.all(np.isfinite(activation))):
+        raise ValueError("a record with NaN or infinite values cannot be used for training")
+    h = smoothing.window // 2
+    empty = np.zeros((N_LEGS, 0, N_INPUTS)), np.zeros((N_LEGS, 0, N_OUTPUTS))
+    if n < smoothing.window + lag_ticks:
+        return empty
+    q, qd, qdd = differentiate(t_s, position, smoothing)  # valid for ticks h .. n-h-1
+    # Kinematics of tick j = h + r lives at row r. Activation index i pairs with j = i + lag.
+    i0 = max(0, h - lag_ticks)
+    i1 = n - h - lag_ticks  # exclusive
+    if i1 <= i0:
+        return empty
+    rows = np.arange(i0, i1) + lag_ticks - h
+    X = np.empty((N_LEGS, rows.size, N_INPUTS))
+    Y = np.empty((N_LEGS, rows.size, N_OUTPUTS))
+    for li, leg in enumerate(LEGS):
+        j = list(leg_joint_indices(leg))
+        X[li] = np.concatenate([q[rows][:, j], qd[rows][:, j], qdd[rows][:, j]], axis=1)
+        Y[li] = activation[i0:i1][:, list(leg_tendon_indices(leg))]
+    return X, Y
+
+
+@dataclass(frozen=True)
+class Weighting:
+    """How much each segment's samples count in training.
+
+    Attributes:
+        scheme: ``uniform`` (every sample alike: the plain G2P append) or ``recency``: a
+            sample of a segment ``age`` segments older than the newest weighs
+            ``max(floor, 0.5 ** (age / half_life))`` (the newest weighs 1).
+        half_life: segments after which a segment's weight halves (recency only).
+        floor: smallest relative weight of an old segment (recency only, in (0, 1]).
+    """
+
+    scheme: str = "uniform"
+    half_life: float = 3.0
+    floor: float = 0.1
+
+    def validate(self) -> None:
+        if self.scheme not in WEIGHTING_SCHEMES:
+            raise ValueError(f"weighting scheme must be one of {WEIGHTING_SCHEMES}, got {self.scheme!r}")
+        if not self.half_life > 0:
+            raise ValueError(f"weighting half_life must be > 0, got {self.half_life}")
+        if not 0 < self.floor <= 1:
+            raise ValueError(f"weighting floor must be in (0, 1], got {self.floor}")
+
+
+@dataclass
+class Segment:
+    """One continuous record: a babbling run or a refinement trial."""
+
+    kind: str
+    index: int
+    t_s: np.ndarray
+    position: np.ndarray
+    activation: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"segment kind must be one of {KINDS}, got {self.kind!r}")
+        self.t_s = np.asarray(self.t_s, dtype=np.float64).reshape(-1)
+        self.position = np.asarray(self.position, dtype=np.float64).reshape(-1, N_JOINTS)
+        self.activation = np.asarray(self.activation, dtype=np.float64).reshape(-1, N_TENDONS)
+        n = self.t_s.size
+        if self.position.shape[0] != n or self.activation.shape[0] != n:
+            raise ValueError(f"segment arrays disagree in length: {n} times, {self.position.shape[0]} "
+                             f"positions, {self.activation.shape[0]} activations")
+
+    def __len__(self) -> int:
+        return int(self.t_s.size)
+
+
+class Dataset:
+    """All data so far, as segments, with the derived per-leg training pairs.
+
+    Args:
+        lag_ticks: pairing lag (see :func:`pairs_from_stream`).
+        smoothing: the offline differentiator.
+    """
+
+    def __init__(self, lag_ticks: int = 0, smoothing: Smoothing | None = None) -> None:
+        self.smoothing = smoothing or Smoothing()
+        self.smoothing.validate()
+        if lag_ticks < 0:
+            raise ValueError(f"lag_ticks must be >= 0, got {lag_ticks}")
+        self.lag_ticks = int(lag_ticks)
+        self.segments: list[Segment] = []
+        self._X: list[np.ndarray] = []
+        self._Y: list[np.ndarray] = []
+
+    def __len__(self) -> int:
+        """Number of training pairs (per leg)."""
+        return int(sum(x.shape[1] for x in self._X))
+
+    @property
+    def n_babble(self) -> int:
+        """Training pairs that come from babbling."""
+        return int(sum(x.shape[1] for x, s in zip(self._X, self.segments, strict=True) if s.kind == "babble"))
+
+    def append(self, segment: Segment) -> int:
+        """Add a record; return how many training pairs it gave.
+
+        Raises:
+            ValueError: if the record cannot be differentiated (see :func:`pairs_from_stream`).
+        """
+        X, Y = pairs_from_stream(segment.t_s, segment.position, segment.activation, self.lag_ticks, self.smoothing)
+        self.segments.append(segment)
+        self._X.append(X)
+        self._Y.append(Y)
+        return int(X.shape[1])
+
+    def set_pairing(self, lag_ticks: int, smoothing: Smoothing | None = None) -> None:
+        """Re-derive every training pair with another lag (and smoothing)."""
+        smoothing = smoothing or self.smoothing
+        smoothing.validate()
+        pairs = [pairs_from_stream(s.t_s, s.position, s.activation, lag_ticks, smoothing) for s in self.segments]
+        self.lag_ticks, self.smoothing = int(lag_ticks), smoothing
+        self._X = [p[0] for p in pairs]
+        self._Y = [p[1] for p in pairs]
+
+    def arrays(self, kinds: tuple[str, ...] = KINDS) -> tuple[np.ndarray, np.ndarray]:
+        """All training pairs of the given kinds: X (4, n, 6), Y (4, n, 3)."""
+        xs = [x for x, s in zip(self._X, self.segments, strict=True) if s.kind in kinds]
+        ys = [y for y, s in zip(self._Y, self.segments, strict=True) if s.kind in kinds]
+        if not xs:
+            return np.zeros((N_LEGS, 0, N_INPUTS)), np.zeros((N_LEGS, 0, N_OUTPUTS))
+        return np.concatenate(xs, axis=1), np.concatenate(ys, axis=1)
+
+    def weights(self, weighting: Weighting) -> np.ndarray:
+        """Per-sample weights (n,), in the order of :meth:`arrays`, normalised to mean 1."""
+        weighting.validate()
+        sizes = np.array([x.shape[1] for x in self._X], dtype=np.float64)
+        if sizes.sum() == 0:
+            return np.zeros(0)
+        if weighting.scheme == "uniform":
+            per_seg = np.ones_like(sizes)
+        else:
+            age = np.arange(len(sizes))[::-1].astype(np.float64)  # the newest segment has age 0
+            per_seg = np.maximum(weighting.floor, 0.5 ** (age / weighting.half_life))
+        w = np.repeat(per_seg, sizes.astype(np.int64))
+        return w / w.mean()
+
+    # ------------------------------------------------------------------ persistence
+    def save(self, path: str | os.PathLike) -> None:
+        """Write every segment to one ``.npz`` file (atomically: a temporary file, then rename)."""
+        path = Path(path)
+        n = [len(s) for s in self.segments]
+        arrays = {
+            "lag_ticks": np.array(self.lag_ticks),
+            "smoothing": np.array([self.smoothing.window, self.smoothing.order]),
+            "seg_kind": np.array([s.kind for s in self.segments], dtype="<U8"),
+            "seg_index": np.array([s.index for s in self.segments], dtype=np.int64),
+            "seg_len": np.array(n, dtype=np.int64),
+            "t_s": _cat([s.t_s for s in self.segments], (0,)),
+            "position": _cat([s.position for s in self.segments], (0, N_JOINTS)),
+            "activation": _cat([s.activation for s in self.segments], (0, N_TENDONS)),
+        }
+        tmp = path.with_name(path.name + ".tmp.npz")
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Dataset:
+        """Read a data set written by :meth:`save`.
+
+        Raises:
+            FileNotFoundError: if the file is missing.
+            ValueError: if it is not a learner data set.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"no data set at {path}")
+        with np.load(path, allow_pickle=False) as f:
+            missing = {"lag_ticks", "smoothing", "seg_kind", "seg_index", "seg_len", "t_s", "position",
+                       "activation"} - set(f.files)
+            if missing:
+                raise ValueError(f"{path} is not a learner data set (missing {sorted(missing)})")
+            window, order = (int(v) for v in f["smoothing"])
+            ds = cls(int(f["lag_ticks"]), Smoothing(window, order))
+            offsets = np.concatenate([[0], np.cumsum(f["seg_len"])])
+            t, pos, act = f["t_s"], f["position"], f["activation"]
+            for k, (kind, index) in enumerate(zip(f["seg_kind"], f["seg_index"], strict=True)):
+                a, b = offsets[k], offsets[k + 1]
+                ds.append(Segment(str(kind), int(index), t[a:b], pos[a:b], act[a:b]))
+        return ds
+
+
+def _cat(parts: list[np.ndarray], empty_shape: tuple[int, ...]) -> np.ndarray:
+    return np.concatenate(parts, axis=0) if parts else np.zeros(empty_shape)

@@ -1,0 +1,322 @@
+"""The inverse maps: one small MLP per leg from kinematics (q, q', q'') to its three activations.
+
+Each leg has its own network: 6 inputs -> one hidden layer -> 3 outputs, with its own
+weights and its own input scaler. The four networks are stored as stacked tensors
+(leg x ...) and trained in one batched pass (``torch.baddbmm``): the loss is the sum of the
+legs' mean squared errors and Adam works element-wise, so each leg's weights follow exactly
+the updates they would get if trained alone, at a quarter of the Python overhead.
+
+Inputs are scaled by their spread during babbling (centre and standard deviation of each
+input, fixed once, from the babbling data); outputs are activations in 0..1. Training is
+Adam on the (optionally weighted) mean squared error; a retrain after a trial warm-starts
+from the current weights. At run time :meth:`InverseMaps.predict` evaluates the networks in
+numpy, which for one tick is far cheaper than a call into torch.
+"""
+from __future__ import annotations
+
+import os
+import pickle
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from g2p_learner.dataset import N_INPUTS, N_LEGS, N_OUTPUTS
+
+HIDDEN_ACTIVATIONS = ("tanh", "sigmoid", "relu")
+OUTPUT_ACTIVATIONS = ("linear", "sigmoid")
+
+
+@dataclass(frozen=True)
+class MapConfig:
+    """Architecture and training settings of the inverse maps.
+
+    Attributes:
+        hidden: neurons of the hidden layer.
+        hidden_activation: ``tanh``, ``sigmoid`` or ``relu``.
+        output_activation: ``linear`` (clipped to 0..1 at use) or ``sigmoid``.
+        learning_rate: Adam's step size.
+        batch_size: samples per mini-batch.
+        epochs_babble: passes over the data when training from scratch after babbling.
+        epochs_refine: passes over the data when retraining (warm-started) after a trial.
+        max_steps_refine: cap on the mini-batch steps of one retrain (0 = no cap), so that
+            retraining time stays bounded as data accumulate.
+        weight_decay: L2 penalty on the weights (Adam's weight_decay).
+        threads: torch intra-op threads for training (the machine is shared).
+    """
+
+    hidden: int = 32
+    hidden_activation: str = "tanh"
+    output_activation: str = "linear"
+    learning_rate: float = 3e-3
+    batch_size: int = 256
+    epochs_babble: int = 30
+    epochs_refine: int = 5
+    max_steps_refine: int = 2000
+    weight_decay: float = 0.0
+    threads: int = 1
+
+    def validate(self) -> None:
+        """Raise ValueError with the reason for a setting that cannot work."""
+        if not 1 <= self.hidden <= 4096:
+            raise ValueError(f"hidden must be in 1..4096, got {self.hidden}")
+        if self.hidden_activation not in HIDDEN_ACTIVATIONS:
+            raise ValueError(f"hidden_activation must be one of {HIDDEN_ACTIVATIONS}, got {self.hidden_activation!r}")
+        if self.output_activation not in OUTPUT_ACTIVATIONS:
+            raise ValueError(f"output_activation must be one of {OUTPUT_ACTIVATIONS}, got {self.output_activation!r}")
+        if not 0 < self.learning_rate < 1:
+            raise ValueError(f"learning_rate must be in (0, 1), got {self.learning_rate}")
+        if self.batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
+        if self.epochs_babble < 1 or self.epochs_refine < 0:
+            raise ValueError(f"epochs_babble must be >= 1 and epochs_refine >= 0, got "
+                             f"{self.epochs_babble}, {self.epochs_refine}")
+        if self.max_steps_refine < 0 or self.weight_decay < 0 or self.threads < 1:
+            raise ValueError("max_steps_refine and weight_decay must be >= 0 and threads >= 1")
+
+
+def _np_act(name: str, x: np.ndarray) -> np.ndarray:
+    if name == "tanh":
+        return np.tanh(x)
+    if name == "sigmoid":
+        return 0.5 * (1.0 + np.tanh(0.5 * x))
+    return np.maximum(x, 0.0)
+
+
+def _torch_act(name: str, x: torch.Tensor) -> torch.Tensor:
+    if name == "tanh":
+        return torch.tanh(x)
+    if name == "sigmoid":
+        return torch.sigmoid(x)
+    return torch.relu(x)
+
+
+class InverseMaps:
+    """Four per-leg MLPs with their input scalers.
+
+    Args:
+        config: architecture and training settings.
+        seed: seed of the initial weights and of the mini-batch order.
+
+    Raises:
+        ValueError: for an invalid configuration.
+    """
+
+    def __init__(self, config: MapConfig, seed: int = 0) -> None:
+        config.validate()
+        self.config = config
+        self.seed = int(seed)
+        self._gen = torch.Generator().manual_seed(self.seed)
+        h = config.hidden
+        # PyTorch's default Linear init: U(-1/sqrt(fan_in), 1/sqrt(fan_in)).
+        b_in, b_hid = 1.0 / np.sqrt(N_INPUTS), 1.0 / np.sqrt(h)
+        self.params = {
+            "w1": self._uniform((N_LEGS, N_INPUTS, h), b_in),
+            "b1": self._uniform((N_LEGS, 1, h), b_in),
+            "w2": self._uniform((N_LEGS, h, N_OUTPUTS), b_hid),
+            "b2": self._uniform((N_LEGS, 1, N_OUTPUTS), b_hid),
+        }
+        self.x_mean = np.zeros((N_LEGS, N_INPUTS))
+        self.x_std = np.ones((N_LEGS, N_INPUTS))
+        self.fitted_scaler = False
+        self.trained = False
+        self._opt: torch.optim.Adam | None = None
+        self._np: dict[str, np.ndarray] = {}
+        self._refresh_numpy()
+
+    def _uniform(self, shape: tuple[int, ...], bound: float) -> torch.Tensor:
+        t = (torch.rand(shape, generator=self._gen, dtype=torch.float32) * 2.0 - 1.0) * bound
+        return t.requires_grad_(True)
+
+    # ------------------------------------------------------------------ scaling
+    def fit_scaler(self, X: np.ndarray) -> None:
+        """Fix the input scaler from data (the babbling set): centre and spread of each input.
+
+        Args:
+            X: (4, n, 6) inputs.
+
+        Raises:
+            ValueError: if X has the wrong shape or fewer than two samples.
+        """
+        X = np.asarray(X, dtype=np.float64)
+        if X.ndim != 3 or X.shape[0] != N_LEGS or X.shape[2] != N_INPUTS or X.shape[1] < 2:
+            raise ValueError(f"scaler needs inputs of shape ({N_LEGS}, n>=2, {N_INPUTS}), got {X.shape}")
+        self.x_mean = X.mean(axis=1)
+        std = X.std(axis=1)
+        self.x_std = np.where(std > 1e-9, std, 1.0)
+        self.fitted_scaler = True
+        self._refresh_numpy()
+
+    # ------------------------------------------------------------------ training
+    def fit(self, X: np.ndarray, Y: np.ndarray, weights: np.ndarray | None = None, *,
+            warm_start: bool = True, epochs: int | None = None, max_steps: int = 0) -> tuple[float, float]:
+        """Train on (X, Y); return (final weighted MSE over all data, seconds taken).
+
+        Args:
+            X: (4, n, 6) inputs (unscaled).
+            Y: (4, n, 3) target activations.
+            weights: (n,) per-sample weights (None = all 1).
+            warm_start: keep the current weights and Adam state; False re-initialises both.
+            epochs: passes over the data (default: config.epochs_babble for a cold start,
+                config.epochs_refine for a warm one).
+            max_steps: cap on mini-batch steps (0 = none).
+
+        Raises:
+            ValueError: on mismatched shapes or when the scaler was never fitted.
+        """
+        t0 = time.perf_counter()
+        torch.set_num_threads(self.config.threads)
+        X = np.asarray(X, dtype=np.float64)
+        Y = np.asarray(Y, dtype=np.float64)
+        n = X.shape[1] if X.ndim == 3 else -1
+        if X.shape != (N_LEGS, n, N_INPUTS) or Y.shape != (N_LEGS, n, N_OUTPUTS) or n < 1:
+            raise ValueError(f"expected X ({N_LEGS}, n, {N_INPUTS}) and Y ({N_LEGS}, n, {N_OUTPUTS}) with n >= 1, "
+                             f"got {X.shape} and {Y.shape}")
+        if not self.fitted_scaler:
+            raise ValueError("fit_scaler(babbling inputs) must be called before the first fit")
+        w = np.ones(n) if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
+        if w.size != n or np.any(w < 0) or not np.all(np.isfinite(w)):
+            raise ValueError(f"weights must be {n} finite values >= 0")
+        if not warm_start:
+            self.reset_weights()
+        if epochs is None:
+            epochs = self.config.epochs_refine if self.trained else self.config.epochs_babble
+        xs = torch.as_tensor((X - self.x_mean[:, None, :]) / self.x_std[:, None, :], dtype=torch.float32)
+        ys = torch.as_tensor(Y, dtype=torch.float32)
+        ws = torch.as_tensor(w, dtype=torch.float32)
+        if self._opt is None:
+            self._opt = torch.optim.Adam(list(self.params.values()), lr=self.config.learning_rate,
+                                         weight_decay=self.config.weight_decay)
+        bs = min(self.config.batch_size, n)
+        steps_per_epoch = max(1, n // bs)
+        total = epochs * steps_per_epoch
+        if max_steps > 0:
+            total = min(total, max_steps)
+        step = 0
+        while step < total:
+            perm = torch.randperm(n, generator=self._gen)
+            for k in range(steps_per_epoch):
+                if step >= total:
+                    break
+                idx = perm[k * bs:(k + 1) * bs]
+                pred = self._forward(xs[:, idx])
+                err = ((pred - ys[:, idx]) ** 2).mean(dim=2)  # (4, b)
+                loss = (err * ws[idx]).sum(dim=1).div(ws[idx].sum().clamp_min(1e-12)).sum()
+                self._opt.zero_grad(set_to_none=True)
+                loss.backward()
+                self._opt.step()
+                step += 1
+        self.trained = True
+        self._refresh_numpy()
+        mse = self.loss(X, Y, w)
+        return mse, time.perf_counter() - t0
+
+    def reset_weights(self) -> None:
+        """Re-initialise the weights and the optimiser from the seed (the scaler is kept)."""
+        mean, std, fitted = self.x_mean, self.x_std, self.fitted_scaler
+        self.__init__(self.config, self.seed)
+        self.x_mean, self.x_std, self.fitted_scaler = mean, std, fitted
+        self._refresh_numpy()
+
+    def _forward(self, xs: torch.Tensor) -> torch.Tensor:
+        p = self.params
+        hid = _torch_act(self.config.hidden_activation, torch.baddbmm(p["b1"], xs, p["w1"]))
+        out = torch.baddbmm(p["b2"], hid, p["w2"])
+        return torch.sigmoid(out) if self.config.output_activation == "sigmoid" else out
+
+    def loss(self, X: np.ndarray, Y: np.ndarray, weights: np.ndarray | None = None) -> float:
+        """Weighted mean squared error of the maps on (X, Y), averaged over legs and outputs."""
+        pred = self.predict_batch(X, clip=False)
+        err = ((pred - np.asarray(Y)) ** 2).mean(axis=2)  # (4, n)
+        if weights is None:
+            return float(err.mean())
+        w = np.asarray(weights, dtype=np.float64)
+        return float((err * w).sum(axis=1).mean() / max(w.sum(), 1e-12))
+
+    # ------------------------------------------------------------------ prediction
+    def _refresh_numpy(self) -> None:
+        with torch.no_grad():
+            self._np = {k: v.detach().numpy().astype(np.float64) for k, v in self.params.items()}
+        self._np["inv_std"] = 1.0 / self.x_std
+        self._np["mean"] = self.x_mean.copy()
+
+    def predict_batch(self, X: np.ndarray, clip: bool = True) -> np.ndarray:
+        """Activations for many inputs: X (4, n, 6) -> (4, n, 3), clipped to 0..1 if ``clip``."""
+        p = self._np
+        xs = (np.asarray(X, dtype=np.float64) - p["mean"][:, None, :]) * p["inv_std"][:, None, :]
+        hid = _np_act(self.config.hidden_activation, xs @ p["w1"] + p["b1"])
+        out = hid @ p["w2"] + p["b2"]
+        if self.config.output_activation == "sigmoid":
+            out = _np_act("sigmoid", out)
+        return np.clip(out, 0.0, 1.0) if clip else out
+
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        """Activations for one tick: x (4, 6) per-leg kinematics -> (4, 3), clipped to 0..1."""
+        p = self._np
+        xs = (x - p["mean"]) * p["inv_std"]
+        hid = _np_act(self.config.hidden_activation, np.einsum("li,lih->lh", xs, p["w1"]) + p["b1"][:, 0])
+        out = np.einsum("lh,lho->lo", hid, p["w2"]) + p["b2"][:, 0]
+        if self.config.output_activation == "sigmoid":
+            out = _np_act("sigmoid", out)
+        return np.clip(out, 0.0, 1.0)
+
+    # ------------------------------------------------------------------ persistence
+    def state(self) -> dict:
+        """Everything needed to rebuild the maps (weights, scaler, optimiser state, settings)."""
+        return {
+            "config": asdict(self.config),
+            "seed": self.seed,
+            "params": {k: v.detach().clone() for k, v in self.params.items()},
+            "x_mean": torch.as_tensor(self.x_mean),
+            "x_std": torch.as_tensor(self.x_std),
+            "fitted_scaler": self.fitted_scaler,
+            "trained": self.trained,
+            "optimizer": None if self._opt is None else self._opt.state_dict(),
+            "generator": self._gen.get_state(),
+        }
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the maps to ``path`` (atomically: a temporary file, then rename)."""
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp")
+        torch.save(self.state(), tmp)
+        os.replace(tmp, path)
+
+    @classmethod
+    def from_state(cls, state: dict) -> InverseMaps:
+        """Rebuild maps from :meth:`state`'s output."""
+        maps = cls(MapConfig(**state["config"]), int(state["seed"]))
+        with torch.no_grad():
+            for k, v in state["params"].items():
+                maps.params[k].copy_(v)
+        maps.x_mean = state["x_mean"].numpy().astype(np.float64)
+        maps.x_std = state["x_std"].numpy().astype(np.float64)
+        maps.fitted_scaler = bool(state["fitted_scaler"])
+        maps.trained = bool(state["trained"])
+        if state.get("optimizer") is not None:
+            maps._opt = torch.optim.Adam(list(maps.params.values()), lr=maps.config.learning_rate,
+                                         weight_decay=maps.config.weight_decay)
+            maps._opt.load_state_dict(state["optimizer"])
+        if state.get("generator") is not None:
+            maps._gen.set_state(state["generator"])
+        maps._refresh_numpy()
+        return maps
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> InverseMaps:
+        """Read maps written by :meth:`save`.
+
+        Raises:
+            FileNotFoundError: if the file is missing.
+            ValueError: if it does not hold inverse maps.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"no inverse maps at {path}")
+        try:
+            state = torch.load(path, weights_only=True)
+            return cls.from_state(state)
+        except (KeyError, TypeError, RuntimeError, EOFError, pickle.UnpicklingError) as exc:
+            raise ValueError(f"{path} does not hold inverse maps ({exc})") from exc

@@ -1,0 +1,178 @@
+"""Refinement trials: desired kinematics (plus position-error feedback) through the maps, and their error.
+
+At each control tick of a trial the controller takes the task's desired kinematics a little
+ahead (``lag_ticks`` ticks, the same lag the training pairs use: the activation sent now shows
+up in the kinematics that much later), adds feedback from the measured angles, and asks each
+leg's map for its activations:
+
+    q_in   = q_d(t + L)
+    q'_in  = q'_d(t + L)  + kp_vel e
+    q''_in = q''_d(t + L) + kv e' + kp e + ki integral(e)
+
+with e = q_d(t) - q(t) and e' = q'_d(t) - q'(t), q' of the measured angles estimated causally
+(:class:`g2p_common.kinematics.CausalDifferentiator`). With feedback off the maps see the
+desired kinematics alone. The error of a trial is the per-joint RMSE of the angles over the
+last half of the trial.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from g2p_common.kinematics import CausalDifferentiator
+from g2p_common.names import LEGS, N_JOINTS, N_TENDONS, leg_joint_indices, leg_tendon_indices
+from g2p_learner.dataset import N_INPUTS, N_LEGS, Segment
+from g2p_learner.inverse_map import InverseMaps
+
+_JOINT_IDX = np.array([leg_joint_indices(leg) for leg in LEGS])  # (4, 2)
+_TENDON_IDX = np.array([leg_tendon_indices(leg) for leg in LEGS])  # (4, 3)
+
+
+@dataclass(frozen=True)
+class FeedbackConfig:
+    """Position-error feedback of refinement trials.
+
+    Attributes:
+        enabled: False runs the maps alone on the desired kinematics.
+        kp: position error into the acceleration input (1/s^2).
+        kv: velocity error into the acceleration input (1/s).
+        kp_vel: position error into the velocity input (1/s).
+        ki: integral of the position error into the acceleration input (1/s^3).
+        integral_limit: bound on |integral(e)| (rad s), against wind-up.
+        velocity_cutoff_hz: low-pass corner of the causal velocity estimate of the measured angles.
+    """
+
+    enabled: bool = True
+    kp: float = 400.0
+    kv: float = 40.0
+    kp_vel: float = 0.0
+    ki: float = 0.0
+    integral_limit: float = 0.05
+    velocity_cutoff_hz: float = 20.0
+
+    def validate(self) -> None:
+        for name in ("kp", "kv", "kp_vel", "ki", "integral_limit"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"feedback {name} must be finite and >= 0, got {v}")
+        if not self.velocity_cutoff_hz > 0:
+            raise ValueError(f"velocity_cutoff_hz must be > 0, got {self.velocity_cutoff_hz}")
+
+
+def map_inputs(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+    """Per-leg map inputs (4, 6) from 8-joint kinematics: [q_hip, q_knee, q'_hip, q'_knee, q''_hip, q''_knee]."""
+    return np.concatenate([q[_JOINT_IDX], qd[_JOINT_IDX], qdd[_JOINT_IDX]], axis=1)
+
+
+def activations_from_legs(per_leg: np.ndarray) -> np.ndarray:
+    """12 activations in contract order from per-leg outputs (4, 3)."""
+    out = np.empty(N_TENDONS)
+    out[_TENDON_IDX] = per_leg
+    return out
+
+
+def rmse_last_half(t_s: np.ndarray, q_desired: np.ndarray, q_measured: np.ndarray,
+                   duration_s: float | None = None) -> np.ndarray:
+    """Per-joint RMSE of the angles over the last half of a trial.
+
+    Args:
+        t_s: (n,) tick times (s) of the trial.
+        q_desired: (n, j) desired angles at those times.
+        q_measured: (n, j) measured angles at those times.
+        duration_s: the trial's duration; default the span of ``t_s``. Samples with
+            t >= t_s[0] + duration_s / 2 count.
+
+    Returns:
+        (j,) RMSE (rad).
+
+    Raises:
+        ValueError: on mismatched shapes or when no sample falls in the last half.
+    """
+    t_s = np.asarray(t_s, dtype=np.float64).reshape(-1)
+    qd = np.asarray(q_desired, dtype=np.float64)
+    qm = np.asarray(q_measured, dtype=np.float64)
+    if qd.shape != qm.shape or qd.ndim != 2 or qd.shape[0] != t_s.size:
+        raise ValueError(f"expected desired and measured of shape ({t_s.size}, j), got {qd.shape} and {qm.shape}")
+    if t_s.size == 0:
+        raise ValueError("a trial without samples has no RMSE")
+    span = float(t_s[-1] - t_s[0]) if duration_s is None else float(duration_s)
+    keep = t_s >= t_s[0] + 0.5 * span
+    if not np.any(keep):
+        raise ValueError("no sample in the last half of the trial")
+    err = qd[keep] - qm[keep]
+    return np.sqrt(np.mean(err * err, axis=0))
+
+
+class TrialController:
+    """Maps plus feedback, one call per control tick.
+
+    Args:
+        maps: the inverse maps (read at every tick; retraining between trials updates them).
+        sample: function t_s -> (q, q', q'') (8 each) of the task, t_s from the trial's start.
+        feedback: feedback settings.
+        dt_s: control period (s), for the integral and the velocity estimate.
+        lead_s: how far ahead the desired kinematics are fed to the maps (the pairing lag).
+    """
+
+    def __init__(self, maps: InverseMaps, sample, feedback: FeedbackConfig, dt_s: float, lead_s: float) -> None:
+        feedback.validate()
+        self.maps = maps
+        self.sample = sample
+        self.fb = feedback
+        self.dt_s = float(dt_s)
+        self.lead_s = float(lead_s)
+        self._diff = CausalDifferentiator(N_JOINTS, self.dt_s, min(feedback.velocity_cutoff_hz, 0.45 / self.dt_s))
+        self._integral = np.zeros(N_JOINTS)
+
+    def step(self, t_s: float, q_measured: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """One tick.
+
+        Args:
+            t_s: time since the trial started (s).
+            q_measured: the 8 measured angles of this tick.
+
+        Returns:
+            (12 activations, (q_d, q'_d, q''_d) at ``t_s``).
+        """
+        qd_now = self.sample(t_s)
+        ahead = self.sample(t_s + self.lead_s) if self.lead_s > 0 else qd_now
+        q_in, v_in, a_in = ahead[0], ahead[1].copy(), ahead[2].copy()
+        q_meas, v_meas, _ = self._diff.update(q_measured)
+        if self.fb.enabled:
+            e = qd_now[0] - q_meas
+            ev = qd_now[1] - v_meas
+            lim = self.fb.integral_limit
+            self._integral = np.clip(self._integral + e * self.dt_s, -lim, lim)
+            v_in += self.fb.kp_vel * e
+            a_in += self.fb.kv * ev + self.fb.kp * e + self.fb.ki * self._integral
+        x = map_inputs(q_in, v_in, a_in)
+        assert x.shape == (N_LEGS, N_INPUTS)
+        return activations_from_legs(self.maps.predict(x)), qd_now
+
+
+class TrialLog:
+    """What one trial recorded, tick by tick: times, measured and desired angles, activations."""
+
+    def __init__(self) -> None:
+        self.t_s: list[float] = []
+        self.q: list[np.ndarray] = []
+        self.q_desired: list[np.ndarray] = []
+        self.activation: list[np.ndarray] = []
+
+    def add(self, t_s: float, q: np.ndarray, q_desired: np.ndarray, activation: np.ndarray) -> None:
+        self.t_s.append(float(t_s))
+        self.q.append(np.asarray(q, dtype=np.float64))
+        self.q_desired.append(np.asarray(q_desired, dtype=np.float64))
+        self.activation.append(np.asarray(activation, dtype=np.float64))
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+    def rmse(self, duration_s: float | None = None) -> np.ndarray:
+        """Per-joint RMSE over the last half (see :func:`rmse_last_half`)."""
+        return rmse_last_half(np.array(self.t_s), np.array(self.q_desired), np.array(self.q), duration_s)
+
+    def segment(self, kind: str, index: int) -> Segment:
+        return Segment(kind, index, np.array(self.t_s), np.array(self.q).reshape(-1, N_JOINTS),
+                       np.array(self.activation).reshape(-1, N_TENDONS))

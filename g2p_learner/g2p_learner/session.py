@@ -1,0 +1,414 @@
+"""The learner's state machine, free of ROS: babble, train, refine, checkpoint.
+
+A :class:`LearnerSession` is driven by control ticks (time stamp + measured angles) and
+answers each with 12 activations. Between phases it is IDLE (zero activation). A phase is
+armed by :meth:`LearnerSession.begin_babble` or :meth:`LearnerSession.begin_trial`, starts at
+the next tick, and ends on the first tick at or after its duration (robot time, from the tick
+stamps); the caller then calls :meth:`finish_babble` / :meth:`finish_trial`, which append the
+phase's record to the data set and (re)train the maps. Ticks may go on from another thread
+while that trains; they are answered IDLE.
+
+The ROS node (``learner_node``) and the in-process pipeline (``pipeline``) both drive this
+class, so what is tuned in-process is what runs over the graph.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import threading
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from g2p_common.names import N_JOINTS, N_TENDONS
+from g2p_learner.babbling import BabbleConfig, BabbleSchedule
+from g2p_learner.dataset import Dataset, Smoothing, Weighting
+from g2p_learner.inverse_map import InverseMaps, MapConfig
+from g2p_learner.refinement import FeedbackConfig, TrialController, TrialLog
+
+IDLE, BABBLE, REFINE = 0, 1, 2  # the Activation message's mode constants
+MAX_PHASE_S = 3600.0
+"""Longest babbling run or trial accepted (s of robot time); longer is taken as a mistake."""
+MAX_TRIALS = 1000
+CHECKPOINT_FILES = ("maps.pt", "dataset.npz", "progress.json")
+
+
+class RequestError(ValueError):
+    """A babble or refine request that cannot be carried out; the message says why."""
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    """Every setting of the learner (the node's ROS parameters, one field each)."""
+
+    seed: int = field(default=0, metadata={"doc": "seed of babbling, weight init and batch order"})
+    trial_duration: float = field(default=20.0, metadata={"doc": "default refinement trial length (s)",
+                                                          "dynamic": True})
+    control_rate: float = field(default=100.0, metadata={"doc": "control tick rate of the driver (Hz)"})
+    # babbling
+    babble_low: float = field(default=0.0, metadata={"doc": "smallest babbling activation", "dynamic": True})
+    babble_high: float = field(default=1.0, metadata={"doc": "largest babbling activation", "dynamic": True})
+    babble_hold: str = field(default="uniform", metadata={"doc": "hold distribution: uniform or exponential",
+                                                          "dynamic": True})
+    babble_hold_min: float = field(default=0.05, metadata={"doc": "shortest hold (s)", "dynamic": True})
+    babble_hold_max: float = field(default=0.5, metadata={"doc": "longest hold (s)", "dynamic": True})
+    babble_hold_mean: float = field(default=0.2, metadata={"doc": "mean hold, exponential (s)", "dynamic": True})
+    # data
+    lag_ticks: int = field(default=0, metadata={"doc": "activation at tick i pairs with kinematics at i+lag"})
+    smooth_window: int = field(default=9, metadata={"doc": "Savitzky-Golay window (ticks, odd)"})
+    smooth_order: int = field(default=3, metadata={"doc": "Savitzky-Golay polynomial order"})
+    weighting: str = field(default="uniform", metadata={"doc": "sample weighting: uniform or recency",
+                                                        "dynamic": True})
+    weighting_half_life: float = field(default=3.0, metadata={"doc": "recency half-life (segments)",
+                                                              "dynamic": True})
+    weighting_floor: float = field(default=0.1, metadata={"doc": "recency weight floor", "dynamic": True})
+    # maps
+    hidden: int = field(default=32, metadata={"doc": "hidden neurons per leg map"})
+    hidden_activation: str = field(default="tanh", metadata={"doc": "tanh, sigmoid or relu"})
+    output_activation: str = field(default="linear", metadata={"doc": "linear (clipped) or sigmoid"})
+    learning_rate: float = field(default=3e-3, metadata={"doc": "Adam step size"})
+    batch_size: int = field(default=256, metadata={"doc": "mini-batch size"})
+    epochs_babble: int = field(default=30, metadata={"doc": "epochs of the first training"})
+    epochs_refine: int = field(default=5, metadata={"doc": "epochs of each retraining", "dynamic": True})
+    max_steps_refine: int = field(default=2000, metadata={"doc": "cap on steps per retraining (0 = none)",
+                                                          "dynamic": True})
+    weight_decay: float = field(default=0.0, metadata={"doc": "Adam weight decay"})
+    train_threads: int = field(default=1, metadata={"doc": "torch threads for training"})
+    # refinement
+    feedback: bool = field(default=True, metadata={"doc": "position-error feedback in trials", "dynamic": True})
+    kp: float = field(default=400.0, metadata={"doc": "position error -> acceleration (1/s^2)", "dynamic": True})
+    kv: float = field(default=40.0, metadata={"doc": "velocity error -> acceleration (1/s)", "dynamic": True})
+    kp_vel: float = field(default=0.0, metadata={"doc": "position error -> velocity (1/s)", "dynamic": True})
+    ki: float = field(default=0.0, metadata={"doc": "integral of position error -> acceleration (1/s^3)",
+                                             "dynamic": True})
+    integral_limit: float = field(default=0.05, metadata={"doc": "bound on the error integral (rad s)",
+                                                          "dynamic": True})
+    velocity_cutoff_hz: float = field(default=20.0, metadata={"doc": "low-pass of the measured velocity (Hz)",
+                                                              "dynamic": True})
+    # persistence
+    checkpoint_dir: str = field(default="", metadata={"doc": "checkpoint folder ('' = none)"})
+    resume: bool = field(default=False, metadata={"doc": "continue from the checkpoint in checkpoint_dir"})
+
+    # ------------------------------------------------------------------ derived settings
+    def babble(self) -> BabbleConfig:
+        return BabbleConfig(self.babble_low, self.babble_high, self.babble_hold, self.babble_hold_min,
+                            self.babble_hold_max, self.babble_hold_mean)
+
+    def maps(self) -> MapConfig:
+        return MapConfig(self.hidden, self.hidden_activation, self.output_activation, self.learning_rate,
+                         self.batch_size, self.epochs_babble, self.epochs_refine, self.max_steps_refine,
+                         self.weight_decay, self.train_threads)
+
+    def feedback_config(self) -> FeedbackConfig:
+        return FeedbackConfig(self.feedback, self.kp, self.kv, self.kp_vel, self.ki, self.integral_limit,
+                              self.velocity_cutoff_hz)
+
+    def smoothing(self) -> Smoothing:
+        return Smoothing(self.smooth_window, self.smooth_order)
+
+    def weighting_config(self) -> Weighting:
+        return Weighting(self.weighting, self.weighting_half_life, self.weighting_floor)
+
+    def validate(self) -> None:
+        """Raise ValueError with the reason for any setting that cannot work."""
+        if not 0 < self.trial_duration <= MAX_PHASE_S:
+            raise ValueError(f"trial_duration must be in (0, {MAX_PHASE_S:g}] s, got {self.trial_duration}")
+        if not 1.0 <= self.control_rate <= 5000.0:
+            raise ValueError(f"control_rate must be in [1, 5000] Hz, got {self.control_rate}")
+        if not 0 <= self.lag_ticks <= 50:
+            raise ValueError(f"lag_ticks must be in 0..50, got {self.lag_ticks}")
+        if self.resume and not self.checkpoint_dir:
+            raise ValueError("resume needs checkpoint_dir: the folder of the checkpoint to continue from")
+        self.babble().validate()
+        self.maps().validate()
+        self.feedback_config().validate()
+        self.smoothing().validate()
+        self.weighting_config().validate()
+
+
+@dataclass
+class TrialOutcome:
+    """The result of one refinement trial (what TrialResult carries)."""
+
+    trial: int
+    kind: str
+    start_s: float
+    end_s: float
+    rmse: list[float]
+    rmse_mean: float
+    dataset_size: int
+    train_loss: float
+    train_seconds: float
+    feedback: bool
+    samples: int
+
+
+@dataclass
+class BabbleOutcome:
+    samples: int
+    dataset_size: int
+    train_loss: float
+    train_seconds: float
+    start_s: float
+    end_s: float
+
+
+class _Phase:
+    """A running babble or trial: its start, duration and what it records."""
+
+    def __init__(self, mode: int, duration_s: float) -> None:
+        self.mode = mode
+        self.duration_s = duration_s
+        self.t0_s: float | None = None
+        self.log = TrialLog()
+        self.done = threading.Event()
+        self.end_s: float | None = None
+        self.babble: BabbleSchedule | None = None
+        self.controller: TrialController | None = None
+        self.kind = ""
+        self.feedback = False
+
+
+class LearnerSession:
+    """Babbling, maps, data and trials of one learner.
+
+    Args:
+        config: the learner's settings (validated here).
+        log: function taking one progress line (the node passes its logger).
+
+    Raises:
+        ValueError: for invalid settings.
+    """
+
+    def __init__(self, config: LearnerConfig, log: Callable[[str], None] = print) -> None:
+        config.validate()
+        self.config = config
+        self.log = log
+        self.dataset = Dataset(config.lag_ticks, config.smoothing())
+        self.maps: InverseMaps | None = None
+        self.trials_done = 0
+        self.outcomes: list[TrialOutcome] = []
+        self.babbles_done = 0
+        self._lock = threading.Lock()
+        self._phase: _Phase | None = None
+        self.ticks = 0
+
+    # ------------------------------------------------------------------ settings
+    def set_config(self, config: LearnerConfig) -> None:
+        """Take new settings at run time (only the dynamic ones change behaviour mid-run)."""
+        config.validate()
+        self.config = config
+
+    @property
+    def dt_s(self) -> float:
+        return 1.0 / self.config.control_rate
+
+    @property
+    def busy(self) -> bool:
+        return self._phase is not None
+
+    # ------------------------------------------------------------------ arming phases
+    def begin_babble(self, duration_s: float, seed: int) -> _Phase:
+        """Arm a babbling run of ``duration_s`` s of robot time, starting at the next tick.
+
+        Raises:
+            RequestError: for a non-positive or absurd duration, or while another phase runs.
+        """
+        _check_duration(duration_s, "babble duration")
+        phase = _Phase(BABBLE, float(duration_s))
+        phase.babble = BabbleSchedule(N_TENDONS, self.config.babble(), int(seed))
+        self._arm(phase)
+        return phase
+
+    def begin_trial(self, duration_s: float, sample, kind: str) -> _Phase:
+        """Arm a refinement trial following ``sample`` (t_s -> q, q', q'').
+
+        Raises:
+            RequestError: before any babbling, for a bad duration, or while another phase runs.
+        """
+        if self.maps is None or not self.maps.trained:
+            raise RequestError("no inverse maps yet: call /g2p/babble first (refinement needs maps trained "
+                               "on babbling)")
+        _check_duration(duration_s, "trial duration")
+        phase = _Phase(REFINE, float(duration_s))
+        fb = self.config.feedback_config()
+        phase.controller = TrialController(self.maps, sample, fb, self.dt_s, self.config.lag_ticks * self.dt_s)
+        phase.kind = kind
+        phase.feedback = fb.enabled
+        self._arm(phase)
+        return phase
+
+    def _arm(self, phase: _Phase) -> None:
+        with self._lock:
+            if self._phase is not None:
+                raise RequestError("the learner is busy with another babbling run or trial; wait for it to end")
+            self._phase = phase
+
+    def abort(self, phase: _Phase) -> None:
+        """Drop an armed or running phase (e.g. when the robot stopped ticking); its data are discarded."""
+        with self._lock:
+            if self._phase is phase:
+                self._phase = None
+        phase.done.set()
+
+    # ------------------------------------------------------------------ the control tick
+    def tick(self, t_s: float, q: np.ndarray) -> tuple[np.ndarray, int, int, tuple | None]:
+        """Answer one control tick.
+
+        Args:
+            t_s: the tick's time stamp (s, robot time).
+            q: the 8 measured joint angles.
+
+        Returns:
+            (12 activations, mode, trial number, desired (q, q', q'') at t_s or None).
+        """
+        self.ticks += 1
+        phase = self._phase
+        if phase is None or phase.done.is_set():
+            return np.zeros(N_TENDONS), IDLE, 0, None
+        with self._lock:
+            if phase.t0_s is None:
+                phase.t0_s = t_s
+            elapsed = t_s - phase.t0_s
+            if elapsed >= phase.duration_s or elapsed < 0:
+                phase.end_s = t_s
+                self._phase = None
+                phase.done.set()
+                return np.zeros(N_TENDONS), IDLE, 0, None
+        if phase.mode == BABBLE:
+            act = phase.babble.activation(elapsed)
+            phase.log.add(t_s, q, q, act)
+            return act, BABBLE, 0, None
+        act, desired = phase.controller.step(elapsed, q)
+        phase.log.add(t_s, q, desired[0], act)
+        return act, REFINE, self.trials_done + 1, desired
+
+    # ------------------------------------------------------------------ after a phase
+    def finish_babble(self, phase: _Phase) -> BabbleOutcome:
+        """Append a finished babbling run and train the maps (from scratch if none yet).
+
+        Raises:
+            RequestError: if the run recorded too few samples to train on.
+        """
+        seg = phase.log.segment("babble", self.babbles_done)
+        try:
+            n_new = self.dataset.append(seg)
+        except ValueError as exc:
+            raise RequestError(f"babbling recorded {len(seg)} ticks, too few to train on ({exc}); "
+                               f"babble for longer") from exc
+        self.babbles_done += 1
+        X, Y = self.dataset.arrays()
+        Xb, _ = self.dataset.arrays(("babble",))
+        if self.maps is None:
+            self.maps = InverseMaps(self.config.maps(), self.config.seed)
+        self.maps.fit_scaler(Xb)
+        epochs = None if not self.maps.trained else self.config.epochs_babble
+        loss, secs = self.maps.fit(X, Y, self.dataset.weights(self.config.weighting_config()), epochs=epochs)
+        self.log(f"babbling: {len(seg)} ticks, {n_new} pairs, data set {len(self.dataset)}, "
+                 f"loss {loss:.5f}, training {secs:.2f} s")
+        return BabbleOutcome(n_new, len(self.dataset), loss, secs, float(seg.t_s[0]), float(seg.t_s[-1]))
+
+    def finish_trial(self, phase: _Phase, retrain: bool = True) -> TrialOutcome:
+        """Score a finished trial, append its data and retrain (warm-started).
+
+        Raises:
+            RequestError: if the trial recorded no sample in its last half.
+        """
+        log = phase.log
+        try:
+            rmse = log.rmse(phase.duration_s)
+        except ValueError as exc:
+            raise RequestError(f"trial recorded {len(log)} ticks: {exc}") from exc
+        number = self.trials_done + 1
+        seg = log.segment("trial", number)
+        try:
+            self.dataset.append(seg)
+        except ValueError as exc:
+            raise RequestError(f"trial {number} recorded too few ticks to learn from ({exc})") from exc
+        self.trials_done = number
+        loss, secs = float("nan"), 0.0
+        if retrain:
+            X, Y = self.dataset.arrays()
+            cfg = self.config.maps()
+            loss, secs = self.maps.fit(X, Y, self.dataset.weights(self.config.weighting_config()),
+                                       epochs=cfg.epochs_refine, max_steps=cfg.max_steps_refine)
+        out = TrialOutcome(number, phase.kind, float(log.t_s[0]), float(log.t_s[-1]), [float(v) for v in rmse],
+                           float(np.mean(rmse)), len(self.dataset), loss, secs, phase.feedback, len(log))
+        self.outcomes.append(out)
+        return out
+
+    # ------------------------------------------------------------------ persistence
+    def save_checkpoint(self, folder: str | os.PathLike | None = None) -> Path | None:
+        """Write maps, data set and progress to ``folder`` (default: config.checkpoint_dir).
+
+        The files go to a sibling temporary folder first, which then replaces the old
+        checkpoint, so a crash while writing leaves the previous checkpoint intact.
+
+        Returns:
+            the checkpoint folder, or None if no folder is configured.
+        """
+        folder = folder or self.config.checkpoint_dir
+        if not folder:
+            return None
+        folder = Path(folder).expanduser()
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        tmp = folder.with_name(folder.name + ".tmp")
+        old = folder.with_name(folder.name + ".old")
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        self.dataset.save(tmp / "dataset.npz")
+        if self.maps is not None:
+            self.maps.save(tmp / "maps.pt")
+        progress = {"trials_done": self.trials_done, "babbles_done": self.babbles_done,
+                    "outcomes": [asdict(o) for o in self.outcomes], "config": asdict(self.config)}
+        (tmp / "progress.json").write_text(json.dumps(progress, indent=1))
+        shutil.rmtree(old, ignore_errors=True)
+        if folder.exists():
+            os.replace(folder, old)
+        os.replace(tmp, folder)
+        shutil.rmtree(old, ignore_errors=True)
+        return folder
+
+    def load_checkpoint(self, folder: str | os.PathLike | None = None) -> None:
+        """Continue from a checkpoint written by :meth:`save_checkpoint`.
+
+        Raises:
+            FileNotFoundError: if there is no checkpoint in the folder.
+            ValueError: if it is unreadable.
+        """
+        folder = Path(folder or self.config.checkpoint_dir).expanduser()
+        if not (folder / "progress.json").is_file():
+            old = folder.with_name(folder.name + ".old")
+            if (old / "progress.json").is_file():
+                folder = old  # a crash between the two renames of save_checkpoint
+            else:
+                raise FileNotFoundError(f"no learner checkpoint in {folder} (expected {', '.join(CHECKPOINT_FILES)})")
+        try:
+            progress = json.loads((folder / "progress.json").read_text())
+            dataset = Dataset.load(folder / "dataset.npz")
+            maps = InverseMaps.load(folder / "maps.pt") if (folder / "maps.pt").is_file() else None
+            outcomes = [TrialOutcome(**o) for o in progress["outcomes"]]
+            trials_done, babbles_done = int(progress["trials_done"]), int(progress["babbles_done"])
+        except (KeyError, TypeError, json.JSONDecodeError) as exc:
+            raise ValueError(f"checkpoint {folder} is unreadable ({exc}); remove it or point checkpoint_dir "
+                             f"elsewhere") from exc
+        if dataset.lag_ticks != self.config.lag_ticks or dataset.smoothing != self.config.smoothing():
+            dataset.set_pairing(self.config.lag_ticks, self.config.smoothing())
+        self.dataset, self.maps, self.outcomes = dataset, maps, outcomes
+        self.trials_done, self.babbles_done = trials_done, babbles_done
+        self.log(f"resumed from {folder}: {babbles_done} babbling run(s), {trials_done} trial(s), "
+                 f"{len(dataset)} pairs")
+
+
+def _check_duration(duration_s: float, what: str) -> None:
+    if not np.isfinite(duration_s) or duration_s <= 0:
+        raise RequestError(f"{what} must be > 0 s, got {duration_s}")
+    if duration_s > MAX_PHASE_S:
+        raise RequestError(f"{what} {duration_s} s is absurd (more than {MAX_PHASE_S:g} s of robot time); "
+                           f"split it into shorter calls")
+
+
+__all__ = ["BABBLE", "IDLE", "N_JOINTS", "REFINE", "LearnerConfig", "LearnerSession", "RequestError"]

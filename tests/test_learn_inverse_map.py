@@ -1,0 +1,125 @@
+"""Inverse maps: scaling, training on synthetic data, warm start, determinism, save/load."""
+import numpy as np
+import pytest
+import torch
+
+from g2p_learner.inverse_map import InverseMaps, MapConfig
+
+SMALL = MapConfig(hidden=16, epochs_babble=20, epochs_refine=3, batch_size=128)
+
+
+def _synthetic(n=4000, seed=0):
+    """A smooth per-leg function from 6 inputs of very different spreads to 3 activations."""
+    rng = np.random.default_rng(seed)
+    spread = np.array([0.4, 0.5, 3.0, 4.0, 60.0, 80.0])
+    X = rng.normal(size=(4, n, 6)) * spread + np.array([0.0, 0.8, 0, 0, 0, 0])
+    W = rng.normal(size=(4, 6, 3)) / spread[:, None]
+    Y = 1.0 / (1.0 + np.exp(-(X - [0.0, 0.8, 0, 0, 0, 0]) @ W))
+    return X, Y
+
+
+def test_scaler_uses_the_babbling_spread():
+    X, _ = _synthetic()
+    maps = InverseMaps(SMALL, seed=0)
+    maps.fit_scaler(X)
+    np.testing.assert_allclose(maps.x_mean, X.mean(axis=1))
+    np.testing.assert_allclose(maps.x_std, X.std(axis=1))
+    with pytest.raises(ValueError, match="shape"):
+        maps.fit_scaler(X[:, :, :5])
+
+
+def test_fit_before_scaler_is_refused():
+    X, Y = _synthetic(100)
+    with pytest.raises(ValueError, match="fit_scaler"):
+        InverseMaps(SMALL).fit(X, Y)
+
+
+def test_learns_a_synthetic_map_far_better_than_the_mean():
+    X, Y = _synthetic()
+    maps = InverseMaps(SMALL, seed=0)
+    maps.fit_scaler(X)
+    loss, secs = maps.fit(X, Y)
+    baseline = float(((Y - Y.mean(axis=1, keepdims=True)) ** 2).mean())
+    assert loss < 0.05 * baseline
+    assert secs > 0
+    pred = maps.predict_batch(X)
+    assert pred.shape == Y.shape and pred.min() >= 0 and pred.max() <= 1
+
+
+def test_warm_start_continues_and_lowers_the_loss():
+    X, Y = _synthetic()
+    maps = InverseMaps(MapConfig(hidden=16, epochs_babble=2, batch_size=128), seed=0)
+    maps.fit_scaler(X)
+    first, _ = maps.fit(X, Y)
+    second, _ = maps.fit(X, Y, epochs=5)
+    assert second < first
+    maps.fit(X, Y, warm_start=False, epochs=1)  # a cold restart forgets the training
+    assert maps.loss(X, Y) > second
+
+
+def test_weights_steer_the_fit():
+    X, Y = _synthetic(3000)
+    Y2 = Y.copy()
+    Y2[:, 1500:] = 1.0 - Y2[:, 1500:]  # two contradicting halves with the same kind of inputs
+    w = np.r_[np.ones(1500), np.full(1500, 1e-3)]
+    maps = InverseMaps(SMALL, seed=0)
+    maps.fit_scaler(X)
+    maps.fit(X, Y2, w)
+    assert maps.loss(X[:, :1500], Y2[:, :1500]) < maps.loss(X[:, 1500:], Y2[:, 1500:])
+
+
+def test_predict_one_tick_matches_batch_and_torch():
+    X, Y = _synthetic(500)
+    maps = InverseMaps(SMALL, seed=3)
+    maps.fit_scaler(X)
+    maps.fit(X, Y, epochs=2)
+    one = maps.predict(X[:, 7])
+    np.testing.assert_allclose(one, maps.predict_batch(X[:, 7:8])[:, 0], atol=1e-12)
+    xs = torch.as_tensor((X[:, 7:8] - maps.x_mean[:, None]) / maps.x_std[:, None], dtype=torch.float32)
+    with torch.no_grad():
+        ref = maps._forward(xs).numpy()[:, 0]
+    np.testing.assert_allclose(one, np.clip(ref, 0, 1), atol=1e-5)
+
+
+def test_same_seed_same_maps_other_seed_other_maps():
+    X, Y = _synthetic(1000)
+    preds = []
+    for seed in (5, 5, 6):
+        maps = InverseMaps(SMALL, seed=seed)
+        maps.fit_scaler(X)
+        maps.fit(X, Y, epochs=2)
+        preds.append(maps.predict_batch(X[:, :50]))
+    np.testing.assert_array_equal(preds[0], preds[1])
+    assert not np.array_equal(preds[0], preds[2])
+
+
+def test_save_load_gives_the_same_predictions_and_training_continues_alike(tmp_path):
+    X, Y = _synthetic(1000)
+    maps = InverseMaps(SMALL, seed=1)
+    maps.fit_scaler(X)
+    maps.fit(X, Y, epochs=2)
+    maps.save(tmp_path / "maps.pt")
+    back = InverseMaps.load(tmp_path / "maps.pt")
+    np.testing.assert_array_equal(maps.predict_batch(X), back.predict_batch(X))
+    # Adam state and batch order travel too: one more epoch on each gives the same weights.
+    maps.fit(X, Y, epochs=1)
+    back.fit(X, Y, epochs=1)
+    np.testing.assert_array_equal(maps.predict_batch(X), back.predict_batch(X))
+
+
+def test_load_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no inverse maps"):
+        InverseMaps.load(tmp_path / "none.pt")
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="does not hold inverse maps"):
+        InverseMaps.load(tmp_path / "junk.pt")
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"hidden": 0}, "hidden"), ({"hidden_activation": "gelu"}, "hidden_activation"),
+    ({"output_activation": "softmax"}, "output_activation"), ({"learning_rate": 0.0}, "learning_rate"),
+    ({"batch_size": 0}, "batch_size"), ({"epochs_babble": 0}, "epochs"),
+])
+def test_bad_config_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        InverseMaps(MapConfig(**kwargs))
