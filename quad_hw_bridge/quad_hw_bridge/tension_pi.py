@@ -252,8 +252,13 @@ class TensionController:
         """True if no activation arrived within the watchdog timeout before ``now_s``."""
         return self._last_activation_s is None or now_s - self._last_activation_s > self.watchdog_timeout_s
 
-    def command(self, now_s: float) -> np.ndarray:
-        """The voltages (V) to apply at ``now_s``: the PI output, or zeros if the watchdog tripped.
+    def command(self, now_s: float, step_s: float | None = None) -> np.ndarray:
+        """The voltages (V) to apply: the PI output, or zeros if the watchdog tripped.
+
+        Args:
+            now_s: the time the watchdog compares with the last activation's arrival.
+            step_s: the time of this control step, whose differences give the PI's dt
+                (the activation's stamp); ``now_s`` if None.
 
         Without a good activation yet, or after the watchdog tripped, the output is zero and
         the integrators are reset; only a good activation received after the trip restarts
@@ -263,12 +268,13 @@ class TensionController:
         if self.activation is None or self.stale(now_s):
             self._trip()
             return np.zeros(self.n)
-        if self.tripped or self._last_step_s is None or now_s < self._last_step_s:
+        step = now_s if step_s is None else step_s
+        if self.tripped or self._last_step_s is None or step < self._last_step_s:
             dt = self.nominal_dt_s  # a (re)start, or the clock jumped back (a reset)
         else:
-            dt = now_s - self._last_step_s
+            dt = step - self._last_step_s
         self.tripped = False
-        self._last_step_s = now_s
+        self._last_step_s = step
         return self.pi.step(self.activation, self.tension_n, dt)
 
     def watchdog(self, now_s: float) -> bool:
