@@ -76,7 +76,7 @@ class QuadDimensions:
     tendon_spacing_m: float = 0.007
     # Nylon cable: stretch from the limit's solref (time constant, damping ratio), Coulomb
     # friction where it rubs over the wraps (N).
-    cable_solref: tuple[float, float] = (0.004, 0.7)
+    cable_solref: tuple[float, float] = (0.02, 0.7)
     cable_friction_n: float = 0.15
     # Motor + spool (Faulhaber 2342 S 024 CR class, direct drive on a 5 mm spool).
     spool_height_m: float = 0.07

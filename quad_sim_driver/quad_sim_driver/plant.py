@@ -333,8 +333,7 @@ class QuadPlant(RobotBackend):
         self._set_ctrl(np.zeros(N_TENDONS))
         self._diff.reset()
         self._last_read = None
-        for w in d.warning:
-            w.number = 0
+        d.warning.number[:] = 0
 
     def close(self) -> None:
         """Motors off."""
@@ -402,10 +401,10 @@ class QuadPlant(RobotBackend):
         self._applied = v
 
     def _warning_count(self) -> int:
-        return sum(w.number for w in self.data.warning)
+        return int(self.data.warning.number.sum())
 
     def _warning_text(self) -> str:
-        names = [mujoco.mjtWarning(i).name for i, w in enumerate(self.data.warning) if w.number]
+        names = [mujoco.mjtWarning(i).name for i, n in enumerate(self.data.warning.number) if n]
         return "MuJoCo warnings: " + ", ".join(names) if names else "non-finite state"
 
 

@@ -15,7 +15,7 @@
     <geom contype="0" conaffinity="0"/>
     <site size="0.0025" rgba="0.9 0.1 0.1 1"/>
     <tendon limited="true" width="0.0012" frictionloss="0.15"
-            solreflimit="0.004 0.7"/>
+            solreflimit="0.02 0.7"/>
     <default class="segment">
       <geom type="capsule" size="0.008"/>
     </default>
