@@ -191,14 +191,14 @@ def test_watchdog_zeroes_outputs_resets_and_needs_a_fresh_activation():
 def test_dt_comes_from_step_times_and_a_clock_jump_back_is_a_restart():
     c = make_controller()
     c.set_tension(np.zeros(N_TENDONS))
-    c.set_activation(np.full(N_TENDONS, 0.5), 10.0)
+    c.set_activation(np.full(N_TENDONS, 0.2), 10.0)
     c.command(10.0, step_s=10.0)
     i1 = c.pi.integral_v.copy()
-    c.set_activation(np.full(N_TENDONS, 0.5), 10.02)
+    c.set_activation(np.full(N_TENDONS, 0.2), 10.02)
     c.command(10.02, step_s=10.02)
     i2 = c.pi.integral_v.copy()
     np.testing.assert_allclose(i2 - i1, 2 * i1)  # twice the nominal step, same error
-    c.set_activation(np.full(N_TENDONS, 0.5), 0.0)  # the clock went back (a sim reset)
+    c.set_activation(np.full(N_TENDONS, 0.2), 0.0)  # the clock went back (a sim reset)
     c.command(0.0, step_s=0.0)
     np.testing.assert_allclose(c.pi.integral_v - i2, i1)
 
@@ -208,3 +208,34 @@ def test_bad_controller_settings_are_refused():
         TensionController(TensionPIConfig(), watchdog_timeout_s=0.0)
     with pytest.raises(ValueError, match="nominal_dt_s"):
         TensionController(TensionPIConfig(), nominal_dt_s=float("nan"))
+
+
+def test_reference_model_removes_the_integrator_kick_of_a_step():
+    act_low, act_high = np.full(N_TENDONS, 0.1), np.full(N_TENDONS, 0.6)
+    results = {}
+    for name, cfg in {
+        "reference": TensionPIConfig(),
+        "plain": TensionPIConfig(reference_lag_s=0.0, response_delay_steps=0),
+    }.items():
+        pi, drive = TensionPI(cfg), LagDrive(friction_n=0.0)
+        run(pi, drive, act_low, 100)
+        hist = run(pi, drive, act_high, 50)
+        tension = np.array([t for _, t in hist])
+        setpoint = cfg.setpoint_n(act_high)
+        results[name] = ((tension.max() - setpoint[0]) / (setpoint[0] - cfg.setpoint_n(act_low)[0]),
+                         np.abs(tension[-1] - setpoint).max())
+    # Both settle on the setpoint; the plain PI overshoots from its integrator's kick, the
+    # two-degree-of-freedom one (feedback against the modelled response) hardly at all.
+    assert results["reference"][1] < 0.01 and results["plain"][1] < 0.05
+    assert results["reference"][0] < 0.02
+    assert results["plain"][0] > 0.05
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(reference_lag_s=-0.01), "reference_lag_s"),
+    (dict(response_delay_steps=-1), "response_delay_steps"),
+    (dict(response_delay_steps=1.5), "response_delay_steps"),
+])
+def test_bad_reference_settings_are_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        TensionPIConfig(**kwargs)

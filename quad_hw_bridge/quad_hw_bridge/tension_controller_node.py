@@ -20,9 +20,10 @@ another order are refused and counted. Warnings are rate-limited; counters are l
 
 Parameters: the PI's (see :class:`quad_hw_bridge.tension_pi.TensionPIConfig`: ``kp_v_per_n``,
 ``ki_v_per_n_s``, ``feedforward_v_per_n``, ``pretension_n``, ``max_tension_n``,
-``min_voltage_v``, ``max_voltage_v``, ``slew_rate_v_per_s``, ``max_dt_s``; all settable at run
-time), ``watchdog_timeout`` (s, run time too), ``control_rate`` (Hz, the expected activation
-rate, used for the first step after a start), ``report_period`` (s).
+``min_voltage_v``, ``max_voltage_v``, ``slew_rate_v_per_s``, ``max_dt_s``, ``reference_lag_s``,
+``response_delay_steps``; all settable at run time), ``watchdog_timeout`` (s, run time too),
+``control_rate`` (Hz, the expected activation rate, used for the first step after a start),
+``report_period`` (s).
 """
 from __future__ import annotations
 
@@ -64,6 +65,10 @@ class TensionControllerConfig:
     max_voltage_v: float = field(default=_PI.max_voltage_v, metadata=_dyn("amplifier input high end (V)"))
     slew_rate_v_per_s: float = field(default=_PI.slew_rate_v_per_s, metadata=_dyn("command slew limit (V/s); 0 = off"))
     max_dt_s: float = field(default=_PI.max_dt_s, metadata=_dyn("longest control step integrated (s)"))
+    reference_lag_s: float = field(default=_PI.reference_lag_s,
+                                   metadata=_dyn("lag of the modelled drive response the feedback compares with (s)"))
+    response_delay_steps: int = field(default=_PI.response_delay_steps,
+                                      metadata=_dyn("control steps from a command to its first measured effect"))
     watchdog_timeout: float = field(default=0.1, metadata=_dyn("activation silence that zeroes the outputs (s)"))
     control_rate: float = field(default=100.0, metadata={"doc": "expected activation rate (Hz)"})
     report_period: float = field(default=10.0, metadata={"doc": "how often changed counters are logged (s)"})

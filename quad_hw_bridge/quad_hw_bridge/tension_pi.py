@@ -3,20 +3,31 @@
 Pure module (numpy only, no rclpy): the ``tension_controller`` node wires it to topics, and
 in-process experiments (plant + controller + learner without ROS) use it directly.
 
-Per tendon i, at each control step of length dt:
+Per tendon i, at control step k of length dt (a two-degree-of-freedom PI):
 
-    setpoint_n  = pretension_n + a_i * (max_tension_n - pretension_n)      a_i clipped to [0, 1]
-    error_n     = setpoint_n - measured tension
-    command_v   = feedforward_v_per_n * setpoint_n + kp * error_n + integral_v
-    integral_v += ki * error_n * dt           (only if that does not push a saturated output further)
+    setpoint_n[k] = pretension_n + a_i * (max_tension_n - pretension_n)       a_i clipped to [0, 1]
+    reference[k]  = reference[k-1] + alpha * (setpoint_n[k-d] - reference[k-1])
+    error_n       = reference[k] - measured tension
+    command_v     = feedforward_v_per_n * setpoint_n[k] + kp * error_n + integral_v
+    integral_v   += ki * error_n * dt      (only if that does not push a saturated output further)
 
 The feed-forward is the inverse of the drive's static gain: 0.2 A/V * 0.026 N m/A / 5 mm =
-1.04 N/V, so about 0.96 V per newton (+10 V = 10.4 N stall tension). The command is then clamped
-to [pretension floor, max_voltage_v], where the floor is the feed-forward voltage of the
-pretension: a tendon can only pull, a negative voltage would only unwind the spool, so the
-output never drops below what holds the minimal pre-tension and the tendons never go slack.
-``max_voltage_v`` and ``min_voltage_v`` are the amplifier's input range (+-10 V). An optional
-slew limit bounds the change of the command per second.
+1.04 N/V, so about 0.96 V per newton (+10 V = 10.4 N stall tension); it makes the step. The
+feedback does not compare the measurement with the raw setpoint but with the *reference*: the
+tension the drive should read now if it behaved as modelled, i.e. the setpoint of
+d = ``response_delay_steps`` steps ago (in lockstep the tension measured at a tick answers the
+command of the tick before, so d = 1) through a first-order lag of ``reference_lag_s``
+(alpha = 1 - exp(-dt / reference_lag_s); the motor's current lag and the cable's stretch).
+So the PI corrects what the model misses (friction, a weak motor, the legs pulling on the
+cables) without kicking the integrator during every step's inevitable delay, which would
+otherwise overshoot. With ``reference_lag_s`` = 0 and d = 0 it is the plain PI on
+(setpoint - measurement).
+
+The command is clamped to [pretension floor, max_voltage_v], where the floor is the
+feed-forward voltage of the pretension: a tendon can only pull, a negative voltage would only
+unwind the spool, so the output never drops below what holds the minimal pre-tension and the
+tendons never go slack. ``max_voltage_v`` and ``min_voltage_v`` are the amplifier's input
+range (+-10 V). An optional slew limit bounds the change of the command per second.
 
 Anti-windup is by conditional integration plus a bound on the integral term: the integrator
 does not grow while the output is saturated in the direction the error pushes, and its
@@ -29,6 +40,7 @@ reset). Times are whatever clock the caller uses (sim time in simulation), in se
 """
 from __future__ import annotations
 
+import collections
 import math
 from dataclasses import dataclass, field
 
@@ -57,6 +69,10 @@ class TensionPIConfig:
         min_voltage_v, max_voltage_v: the amplifier's input range (V).
         slew_rate_v_per_s: the largest change of a command per second; 0 = no limit.
         max_dt_s: a control step longer than this (a pause, a stall) is integrated as this long.
+        reference_lag_s: time constant of the modelled drive response the feedback compares
+            with (s); 0 = no lag.
+        response_delay_steps: control steps between a command and the first measurement it
+            shows in (1 in lockstep); the reference lags the setpoint by as many steps.
 
     Raises:
         ValueError: if a value is not finite, a gain is negative, or the limits are inconsistent
@@ -64,8 +80,8 @@ class TensionPIConfig:
             voltage must fit in the amplifier's range).
     """
 
-    kp_v_per_n: float = 0.3
-    ki_v_per_n_s: float = 8.0
+    kp_v_per_n: float = 0.2
+    ki_v_per_n_s: float = 25.0
     feedforward_v_per_n: float = 1.0 / DRIVE_N_PER_V
     pretension_n: float = 0.3
     max_tension_n: float = 10.0
@@ -73,6 +89,8 @@ class TensionPIConfig:
     max_voltage_v: float = 10.0
     slew_rate_v_per_s: float = 0.0
     max_dt_s: float = 0.05
+    reference_lag_s: float = 0.01
+    response_delay_steps: int = 1
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
@@ -83,6 +101,12 @@ class TensionPIConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not self.max_dt_s > 0:
             raise ValueError(f"max_dt_s must be > 0, got {self.max_dt_s}")
+        if self.reference_lag_s < 0:
+            raise ValueError(f"reference_lag_s must be >= 0, got {self.reference_lag_s}")
+        if int(self.response_delay_steps) != self.response_delay_steps or not 0 <= self.response_delay_steps <= 100:
+            raise ValueError(
+                f"response_delay_steps must be a whole number in [0, 100], got {self.response_delay_steps}"
+            )
         if not 0 <= self.pretension_n < self.max_tension_n:
             raise ValueError(
                 f"need 0 <= pretension_n < max_tension_n, got {self.pretension_n} and {self.max_tension_n}"
@@ -119,12 +143,17 @@ class TensionPI:
         self.reset()
 
     def reset(self) -> None:
-        """Zero the integrators; the next command starts from no previous output."""
+        """Zero the integrators; the next step starts the reference at its setpoint."""
         self.integral_v = np.zeros(self.n)
         self.last_command_v: np.ndarray | None = None
+        self.reference_n: np.ndarray | None = None
+        self._setpoints: collections.deque[np.ndarray] = collections.deque()
 
     def set_config(self, config: TensionPIConfig) -> None:
         """Change gains or limits at run time; the integral is re-bounded to the new limits."""
+        if config.response_delay_steps != self.config.response_delay_steps:
+            self._setpoints.clear()
+            self.reference_n = None
         self.config = config
         bound = config.max_voltage_v - config.min_voltage_v
         np.clip(self.integral_v, -bound, bound, out=self.integral_v)
@@ -144,12 +173,13 @@ class TensionPI:
         cfg = self.config
         dt = min(max(dt_s, 0.0), cfg.max_dt_s)
         setpoint = cfg.setpoint_n(activation)
+        reference = self._advance_reference(setpoint, dt)
         base = cfg.feedforward_v_per_n * setpoint
         lo, hi = cfg.floor_v, cfg.max_voltage_v
         if tension_n is None:
             command = base + self.integral_v
         else:
-            error = setpoint - tension_n
+            error = reference - tension_n
             proportional = cfg.kp_v_per_n * error
             trial = self.integral_v + cfg.ki_v_per_n_s * error * dt
             unsat = base + proportional + trial
@@ -166,6 +196,20 @@ class TensionPI:
         command = np.clip(command, lo, hi)
         self.last_command_v = command
         return command.copy()
+
+    def _advance_reference(self, setpoint: np.ndarray, dt: float) -> np.ndarray:
+        """The modelled measured tension at this step: the delayed setpoint through the lag."""
+        cfg = self.config
+        if self.reference_n is None:
+            self.reference_n = setpoint.copy()
+            self._setpoints.clear()
+        self._setpoints.append(setpoint)
+        while len(self._setpoints) > cfg.response_delay_steps + 1:
+            self._setpoints.popleft()
+        delayed = self._setpoints[0]
+        alpha = 1.0 - math.exp(-dt / cfg.reference_lag_s) if cfg.reference_lag_s > 0 else 1.0
+        self.reference_n = self.reference_n + alpha * (delayed - self.reference_n)
+        return self.reference_n
 
 
 @dataclass
