@@ -11,7 +11,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", glob("config/*")),
+        ("share/" + package_name + "/config", glob("config/*") + glob("../config/sim_driver.yaml")),
+        ("share/" + package_name + "/model", glob(package_name + "/assets/*.xml")),
     ],
     package_data={package_name: ["assets/*"]},
     include_package_data=True,

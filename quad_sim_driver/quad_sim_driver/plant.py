@@ -187,6 +187,7 @@ class QuadPlant(RobotBackend):
         self._cfg = cfg
         self._rng = np.random.default_rng(cfg.seed)
         self._dt = cfg.physics_dt_s
+        self._dt_ns = round(cfg.physics_dt_s * 1e9)
         self._steps = 0  # physics steps since construction; sim time = steps * dt, never reset
         self._pending: collections.deque[tuple[int, np.ndarray]] = collections.deque()
         self._applied = np.zeros(N_TENDONS)
@@ -235,7 +236,12 @@ class QuadPlant(RobotBackend):
     @property
     def time_s(self) -> float:
         """Sim time (s); monotonic, also across reset()."""
-        return self._steps * self._dt
+        return self._steps * self._dt_ns / 1e9
+
+    @property
+    def time_ns(self) -> int:
+        """Sim time in whole nanoseconds (exact, for message stamps)."""
+        return self._steps * self._dt_ns
 
     def write(self, voltage: np.ndarray) -> None:
         """Command 12 amplifier voltages (V, contract order); clamped to the amplifier's range.

@@ -1,0 +1,43 @@
+"""An executor with little per-callback overhead that still stops on Ctrl-C.
+
+``rclpy.experimental.EventsExecutor`` (this rclpy) dispatches callbacks from C++ with much
+less Python work per message than ``SingleThreadedExecutor``, which matters in lockstep
+where every control tick is a chain of messages. Its ``spin()`` does not return when
+rclpy's signal handler shuts the context down; spinning in slices does.
+"""
+from __future__ import annotations
+
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+
+
+class SlicedEventsExecutor:
+    """What ``g2p_common.node_main.run_node`` needs of an executor: ``add_node`` and ``spin``.
+
+    Args:
+        slice_s: longest time one ``spin_once`` blocks; shutdown is noticed within it.
+    """
+
+    def __init__(self, slice_s: float = 0.1) -> None:
+        self._executor = EventsExecutor()
+        self._slice_s = slice_s
+
+    def add_node(self, node: Node) -> None:
+        self._executor.add_node(node)
+        self._context = node.context
+
+    def spin(self) -> None:
+        """Spin until the context shuts down (raises ExternalShutdownException then)."""
+        while self._context.ok():
+            try:
+                self._executor.spin_once(timeout_sec=self._slice_s)
+            except _rclpy.RCLError:
+                # A callback that ran while Ctrl-C shut the context down: stop, do not crash.
+                if self._context.ok():
+                    raise
+                raise ExternalShutdownException() from None
+
+    def shutdown(self) -> None:
+        self._executor.shutdown()
