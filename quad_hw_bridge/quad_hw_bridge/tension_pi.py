@@ -335,3 +335,77 @@ class TensionController:
         self.pi.reset()
         self.activation = None  # only a fresh good activation restarts the outputs
         self._last_step_s = None
+
+
+@dataclass(frozen=True)
+class StepMetrics:
+    """How one tendon's tension answered a setpoint step.
+
+    Attributes:
+        rise_time_s: 10 % to 90 % of the step (linear interpolation between samples).
+        overshoot_pct: peak beyond the target, in % of the step (0 if it never passed it).
+        steady_state_error_n: |mean of the last ``tail_s`` of the record - target| (N).
+        settling_time_s: from the step until the tension stays within a band around the
+            target: 2 % of the step, but at least 0.05 N.
+    """
+
+    rise_time_s: float
+    overshoot_pct: float
+    steady_state_error_n: float
+    settling_time_s: float
+
+
+def step_metrics(times_s: np.ndarray, tension_n: np.ndarray, step_time_s: float, initial_n: float,
+                 target_n: float, tail_s: float = 0.2) -> StepMetrics:
+    """Rise time, overshoot, steady-state error and settling time of one step response.
+
+    Args:
+        times_s: (m,) sample times, increasing; samples from ``step_time_s`` on are the response.
+        tension_n: (m,) measured tension at those times.
+        step_time_s: when the setpoint stepped.
+        initial_n: the tension before the step (e.g. the mean of the last samples before it).
+        target_n: the setpoint after the step (must differ from ``initial_n``).
+        tail_s: length of the record's end averaged for the steady-state error (s).
+
+    Returns:
+        The metrics; rise or settling time is NaN if the response never got there.
+
+    Raises:
+        ValueError: on mismatched arrays, no samples after the step, or a zero step.
+    """
+    t = np.asarray(times_s, dtype=np.float64)
+    y = np.asarray(tension_n, dtype=np.float64)
+    if t.shape != y.shape or t.ndim != 1:
+        raise ValueError(f"times and tensions must be 1-D of one length, got {t.shape} and {y.shape}")
+    step = target_n - initial_n
+    if step == 0:
+        raise ValueError("the step is zero: initial_n equals target_n")
+    after = t >= step_time_s
+    if np.count_nonzero(after) < 2:
+        raise ValueError("fewer than 2 samples after the step")
+    t, y = t[after], y[after]
+    frac = (y - initial_n) / step
+
+    def crossing(level: float) -> float:
+        above = np.nonzero(frac >= level)[0]
+        if above.size == 0:
+            return math.nan
+        i = int(above[0])
+        if i == 0:
+            return float(t[0])
+        f0, f1 = frac[i - 1], frac[i]
+        return float(t[i - 1] + (level - f0) / (f1 - f0) * (t[i] - t[i - 1]))
+
+    rise = crossing(0.9) - crossing(0.1)
+    overshoot = max(0.0, float(frac.max() - 1.0) * 100.0)
+    tail = y[t >= t[-1] - tail_s]
+    sse = abs(float(tail.mean()) - target_n)
+    band = max(0.02 * abs(step), 0.05)
+    outside = np.nonzero(np.abs(y - target_n) > band)[0]
+    if outside.size == 0:
+        settling = 0.0
+    elif outside[-1] == y.size - 1:
+        settling = math.nan
+    else:
+        settling = float(t[outside[-1] + 1] - step_time_s)
+    return StepMetrics(rise, overshoot, sse, settling)
