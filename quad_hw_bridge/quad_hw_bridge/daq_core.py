@@ -149,7 +149,7 @@ class DaqServer:
         self.period_ns = round(1e9 / cfg.control_rate)
         self.calib = cfg.calibration()
         self.joint_range = cfg.joint_range()
-        self.limiter = VoltageLimiter(cfg.limits())
+        self.limiter = VoltageLimiter(cfg.limits(), max_dt_s=cfg.period_s)
         self.watchdog = Watchdog(cfg.watchdog_timeout)
         self.stats = DaqStats()
         self._rlog = RateLimitedLog(log)

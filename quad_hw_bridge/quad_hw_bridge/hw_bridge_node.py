@@ -110,7 +110,7 @@ class HwBridgeNode(Node):
         self.decoder = StateDecoder(self.calib, 1.0 / cfg.control_rate, cfg.velocity_cutoff_hz,
                                     cfg.motor_nm_per_a / cfg.spool_radius_m)
         self.clock_map = DaqClockMap()
-        self.limiter = VoltageLimiter(VoltageLimits(cfg.max_voltage, cfg.slew_rate))
+        self.limiter = VoltageLimiter(VoltageLimits(cfg.max_voltage, cfg.slew_rate), max_dt_s=1.0 / cfg.control_rate)
         curve = ClientCurve(cfg.curve_client_secret_file, cfg.curve_server_public_file) if cfg.curve_enabled else None
         self.link = DaqLink(LinkConfig(cfg.state_endpoint, cfg.command_endpoint, curve,
                                        cfg.silence_timeout, cfg.reconnect_after))

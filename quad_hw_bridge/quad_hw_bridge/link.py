@@ -241,10 +241,18 @@ class DaqLink:
             self.stats.sent += 1
             return True
 
-    def send_raw(self, data: bytes) -> None:
-        """Send arbitrary bytes (for tests of the DAQ side's input checks)."""
+    def send_raw(self, data: bytes | list[bytes], timeout_s: float = 2.0) -> None:
+        """Send arbitrary bytes, or a multipart message (for tests of the DAQ side's input checks).
+
+        Raises:
+            zmq.Again: if the frame could not be queued within ``timeout_s``.
+        """
+        parts = data if isinstance(data, list) else [data]
         with self._lock:
-            self._sockets.push.send(data, zmq.NOBLOCK)
+            push = self._sockets.push
+            if not push.poll(timeout_s * 1e3, zmq.POLLOUT):
+                raise zmq.Again()
+            push.send_multipart(parts, zmq.NOBLOCK)
 
     def close(self) -> None:
         with self._lock:

@@ -39,14 +39,19 @@ class VoltageLimits:
 class VoltageLimiter:
     """Clamp to +-max and limit the rate of change of each motor's voltage.
 
+    The change allowed between two outputs is ``slew_v_per_s * min(elapsed, max_dt_s)``, so
+    a command after a long pause or after a stop still ramps instead of jumping.
+
     Args:
         limits: the limits.
         n: number of motors.
+        max_dt_s: the longest interval credited to one step (about one control period).
     """
 
-    def __init__(self, limits: VoltageLimits, n: int = N_TENDONS) -> None:
+    def __init__(self, limits: VoltageLimits, n: int = N_TENDONS, max_dt_s: float = 0.01) -> None:
         self.limits = limits
         self.n = n
+        self.max_dt_s = max_dt_s
         self.output = np.zeros(n)
         self._t_s: float | None = None
         self.clamped = 0  # commands in which at least one value hit the +-max clamp
@@ -64,8 +69,9 @@ class VoltageLimiter:
         target = np.clip(voltage, -lim, lim)
         if np.any(target != voltage):
             self.clamped += 1
-        if self._t_s is not None and np.isfinite(self.limits.slew_v_per_s):
-            dv = float(self.limits.slew_v_per_s) * max(0.0, t_s - self._t_s)
+        if np.isfinite(self.limits.slew_v_per_s):
+            elapsed = self.max_dt_s if self._t_s is None else min(max(0.0, t_s - self._t_s), self.max_dt_s)
+            dv = float(self.limits.slew_v_per_s) * elapsed
             limited = np.clip(target, self.output - dv, self.output + dv)
             if np.any(limited != target):
                 self.slewed += 1
