@@ -65,7 +65,8 @@ class QuadDimensions:
     knee_range_rad: tuple[float, float] = (-0.05, 1.8)
     joint_damping_nms: float = 0.002
     joint_friction_nm: float = 0.004
-    stop_solref: tuple[float, float] = (0.004, 1.0)
+    stop_solref: tuple[float, float] = (0.002, 1.0)  # as stiff as a 1 ms step allows
+    stop_solimp: tuple[float, float, float] = (0.95, 0.99, 0.001)
     # Tendon routing: wrap cylinder radii (the minimal moment arms), attachment offsets.
     hip_wrap_radius_m: float = 0.012
     knee_wrap_radius_m: float = 0.010
@@ -218,7 +219,7 @@ def _document(dim: QuadDimensions, cable: dict[str, tuple[float, float, float]])
   </visual>
   <default>
     <joint type="hinge" limited="true" damping="{dim.joint_damping_nms}" frictionloss="{dim.joint_friction_nm}"
-           solreflimit="{_fmt(*dim.stop_solref)}"/>
+           solreflimit="{_fmt(*dim.stop_solref)}" solimplimit="{_fmt(*dim.stop_solimp)}"/>
     <geom contype="0" conaffinity="0"/>
     <site size="0.0025" rgba="0.9 0.1 0.1 1"/>
     <tendon limited="true" width="0.0012" frictionloss="{dim.cable_friction_n}"

@@ -316,16 +316,27 @@ class QuadPlant(RobotBackend):
         )
         return self._last_read
 
-    def reset(self) -> None:
-        """Legs back to hanging straight (plus seeded jitter), motors off, cables just taut.
+    def reset(self, q0: np.ndarray | None = None) -> None:
+        """Legs back to their initial pose, motors off, cables just taut (1 mm slack).
+
+        Args:
+            q0: joint angles to start from (8, rad, within the hard stops); by default the
+                legs hang straight down, each angle jittered by ``initial_jitter_rad``.
 
         Sim time keeps running (a ROS clock never goes back); pending commands are dropped.
+
+        Raises:
+            BadArrayError: if ``q0`` is not 8 finite angles.
         """
         m, d = self.model, self.data
+        if q0 is None:
+            jitter = self._cfg.initial_jitter_rad
+            q0 = self._rng.normal(0.0, jitter, N_JOINTS) if jitter > 0 else np.zeros(N_JOINTS)
+        else:
+            q0 = finite_array(q0, N_JOINTS, "initial joint angles")
+        q0 = np.clip(q0, self.joint_range[:, 0], self.joint_range[:, 1])
         mujoco.mj_resetData(m, d)
         d.time = self.time_s
-        q0 = self._rng.normal(0.0, self._cfg.initial_jitter_rad, N_JOINTS) if self._cfg.initial_jitter_rad else 0.0
-        q0 = np.clip(np.zeros(N_JOINTS) + q0, self.joint_range[:, 0] + 0.01, self.joint_range[:, 1] - 0.01)
         d.qpos[self._joint_qadr] = q0
         # Spools where each cable is 1 mm short of taut (path length grows 1:1 with reel-in).
         d.qpos[self._spool_qadr] = 0.0

@@ -11,7 +11,7 @@
   </visual>
   <default>
     <joint type="hinge" limited="true" damping="0.002" frictionloss="0.004"
-           solreflimit="0.004 1"/>
+           solreflimit="0.002 1" solimplimit="0.95 0.99 0.001"/>
     <geom contype="0" conaffinity="0"/>
     <site size="0.0025" rgba="0.9 0.1 0.1 1"/>
     <tendon limited="true" width="0.0012" frictionloss="0.15"
