@@ -1,0 +1,23 @@
+# Lifelong adaptation (scripts/run_adaptation.sh): after the paper's experiment, the plant is
+# changed mid-run with `ros2 param set` on the sim driver and refinement goes on; at the end
+# the original plant is set again. The experiment's own settings come from experiment.yaml.
+adaptation:
+  # The plant change: sim_driver parameters of the interface contract, set at run time.
+  # fl_m0 (fore-left hip extensor / knee flexor) at 60 % and fl_m2 at 75 % of their tension,
+  # legs 30 % heavier, joint and cable friction doubled.
+  change:
+    motor_strength: [0.6, 1.0, 0.75, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
+    mass_scale: 1.3
+    friction_scale: 2.0
+  # The change must leave the task within reach: at every point of the task's cycle each
+  # leg's joint torques (inverse dynamics at the changed plant plus Coulomb friction) must be
+  # producible with every tendon at most this share of what its motor can give.
+  max_load_share: 0.9
+  changed_trials: 10     # refinements on the changed plant (RMSE reported after 5 and 10)
+  restored_trials: 2     # trials on the original plant at the end (the first one is the check)
+  recovery_ratio: 1.5    # goal: back within this factor of the pre-change RMSE ...
+  recovery_within: 5     # ... within this many refinements on the changed plant
+  forget_tolerance: 0.1  # goal: original plant afterwards no worse than before (+10 % noise)
+  # Learner parameters for the whole run (lifelong learning is the learner's design; these
+  # are passed as -p overrides). Empty: the learner's defaults.
+  learner: {}
