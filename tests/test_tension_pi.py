@@ -10,6 +10,7 @@ from quad_hw_bridge.tension_pi import (
     TensionController,
     TensionPI,
     TensionPIConfig,
+    step_metrics,
 )
 
 DT = 0.01
@@ -239,3 +240,35 @@ def test_reference_model_removes_the_integrator_kick_of_a_step():
 def test_bad_reference_settings_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):
         TensionPIConfig(**kwargs)
+
+
+def test_step_metrics_of_known_responses():
+    t = np.arange(0.0, 2.0, 0.001)
+    tau = 0.05
+    y = np.where(t < 0.5, 1.0, 1.0 + 4.0 * (1.0 - np.exp(-(t - 0.5) / tau)))
+    m = step_metrics(t, y, 0.5, 1.0, 5.0)
+    assert m.rise_time_s == pytest.approx(tau * np.log(9.0), abs=2e-3)  # 10-90 % of a first-order lag
+    assert m.overshoot_pct == 0.0
+    assert m.steady_state_error_n < 1e-6
+    assert m.settling_time_s == pytest.approx(tau * np.log(4.0 / 0.08), abs=2e-3)
+    # A second-order underdamped response: overshoot exp(-zeta pi / sqrt(1 - zeta^2)).
+    zeta, wn = 0.3, 60.0
+    wd = wn * np.sqrt(1 - zeta**2)
+    s = np.clip(t - 0.5, 0.0, None)
+    resp = 1 - np.exp(-zeta * wn * s) * (np.cos(wd * s) + zeta / np.sqrt(1 - zeta**2) * np.sin(wd * s))
+    m2 = step_metrics(t, 2.0 + 3.0 * resp, 0.5, 2.0, 5.0)
+    assert m2.overshoot_pct == pytest.approx(100 * np.exp(-zeta * np.pi / np.sqrt(1 - zeta**2)), abs=0.1)
+    # A response that stays off the target has a steady-state error and never settles.
+    m3 = step_metrics(t, 0.9 * y, 0.5, 0.9, 5.0)
+    assert m3.steady_state_error_n == pytest.approx(0.5, abs=1e-6)
+    assert np.isnan(m3.settling_time_s)
+
+
+def test_step_metrics_bad_input():
+    t = np.arange(0.0, 1.0, 0.01)
+    with pytest.raises(ValueError, match="one length"):
+        step_metrics(t, t[:-1], 0.5, 0.0, 1.0)
+    with pytest.raises(ValueError, match="zero"):
+        step_metrics(t, t, 0.5, 1.0, 1.0)
+    with pytest.raises(ValueError, match="fewer than 2"):
+        step_metrics(t, t, 5.0, 0.0, 1.0)

@@ -38,7 +38,7 @@ from g2p_common.names import TENDON_NAMES
 from g2p_common.node_main import run_node
 from g2p_common.params import ParamBinder
 from g2p_common.qos import CONTROL
-from g2p_common.timeutil import stamp_to_s
+from g2p_common.timeutil import stamp_to_ns
 from g2p_msgs.msg import Activation, MotorCommand, TendonState
 from quad_hw_bridge.tension_pi import ControllerCounters, TensionController, TensionPIConfig
 
@@ -101,6 +101,7 @@ class TensionControllerNode(Node):
         cfg = self._params.config
         self.core = TensionController(cfg.pi_config(), cfg.watchdog_timeout, 1.0 / cfg.control_rate)
         self._tendon_names = list(TENDON_NAMES)
+        self._tension_stamp_ns = -1
         self._pub = self.create_publisher(MotorCommand, "/quad/motor_command", CONTROL)
         self.create_subscription(TendonState, "/quad/tendon_state", self._on_tendon_state, CONTROL)
         self.create_subscription(Activation, "/quad/activation", self._on_activation, CONTROL)
@@ -124,7 +125,9 @@ class TensionControllerNode(Node):
                 throttle_duration_sec=_WARN_THROTTLE_S,
             )
             return
-        if not self.core.set_tension(msg.tension):
+        if self.core.set_tension(msg.tension):
+            self._tension_stamp_ns = stamp_to_ns(msg.header.stamp)
+        else:
             self.get_logger().warning(
                 f"tendon_state refused ({self.core.counters.tensions_rejected} so far): "
                 f"{self.core.counters.last_error}; holding the last good tensions",
@@ -145,7 +148,10 @@ class TensionControllerNode(Node):
                 f"activation outside [0, 1] clipped ({self.core.counters.activations_clipped} messages so far)",
                 throttle_duration_sec=_WARN_THROTTLE_S,
             )
-        voltage = self.core.command(now_s, stamp_to_s(msg.header.stamp))
+        stamp_ns = stamp_to_ns(msg.header.stamp)
+        if stamp_ns > self._tension_stamp_ns:
+            self.core.counters.tensions_late += 1
+        voltage = self.core.command(now_s, stamp_ns * 1e-9)
         out = MotorCommand()
         out.header.stamp = msg.header.stamp
         out.header.frame_id = msg.header.frame_id
@@ -176,7 +182,7 @@ class TensionControllerNode(Node):
         c: ControllerCounters = self.core.counters
         return (f"counters: {c.commands} commands, {c.activations_clipped} activations clipped, "
                 f"{c.activations_rejected} refused, {c.tensions_rejected} tendon states refused, "
-                f"{c.watchdog_trips} watchdog trips")
+                f"{c.watchdog_trips} watchdog trips, {c.tensions_late} answered with an older tension")
 
     def _report(self) -> None:
         c = self.core.counters

@@ -225,6 +225,8 @@ class ControllerCounters:
     """Tension measurements refused; the last good one held."""
     watchdog_trips: int = 0
     """Times the watchdog zeroed the outputs because activations stopped."""
+    tensions_late: int = 0
+    """Activations answered with a tension measurement older than the activation's stamp."""
     last_error: str = field(default="")
 
 
