@@ -203,3 +203,13 @@ def test_scalar_and_vector_samples_agree():
     qv, _qdv, qddv = task.sample(np.array([1.1]))
     np.testing.assert_array_equal(q, qv[0])
     np.testing.assert_array_equal(qdd, qddv[0])
+
+
+def test_default_limits_are_the_simulated_robots_hard_stops():
+    from quad_sim_driver.model import QuadDimensions
+
+    dims = QuadDimensions()
+    limits = JointLimits()
+    assert limits.hip_rad == tuple(dims.hip_range_rad)
+    assert limits.knee_rad == tuple(dims.knee_range_rad)
+    assert limits.joint_range().shape == (len(JOINT_NAMES), 2)
