@@ -11,6 +11,12 @@ CURVE (off by default): the DAQ side is the CURVE server with its secret key; th
 knows the server's public key and has its own key pair. With ``clients_dir`` set, a ZAP
 handler admits only the client public keys found there; handshakes it refuses are reported
 through the socket monitor (:data:`zmq.EVENT_HANDSHAKE_FAILED_AUTH`).
+
+Known weakness (libzmq 4.3.5, as shipped in pyzmq 27.3): while a refused client keeps
+reconnecting and an admitted one is exchanging frames at the same time, libzmq can abort
+the DAQ process on an internal assertion (``_input_stopped``, stream_engine_base.cpp), a
+known upstream ZAP race. The motors then stop by the hardware watchdog (nidaqmx backend);
+CURVE stays off by default and the robot's link is a private cable.
 """
 from __future__ import annotations
 
