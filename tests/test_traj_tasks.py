@@ -213,3 +213,15 @@ def test_default_limits_are_the_simulated_robots_hard_stops():
     assert limits.hip_rad == tuple(dims.hip_range_rad)
     assert limits.knee_rad == tuple(dims.knee_range_rad)
     assert limits.joint_range().shape == (len(JOINT_NAMES), 2)
+
+
+def test_generator_config_checks():
+    from trajectory_gen.trajectory_node import GeneratorConfig, build_task
+
+    assert build_task(GeneratorConfig()).kind == "trot"
+    with pytest.raises(TaskError, match="points_per_cycle"):
+        build_task(GeneratorConfig(points_per_cycle=100))
+    with pytest.raises(TaskError, match="hip_limits needs 2"):
+        build_task(GeneratorConfig(hip_limits=(0.5,)))
+    with pytest.raises(TaskError, match="knee range"):
+        build_task(GeneratorConfig(knee_limits=(0.5, 1.8)))
