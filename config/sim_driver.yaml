@@ -18,7 +18,7 @@ sim_driver:
     command_delay: 0.003       # s from a motor command to the motors (the hardware link + DAQ)
     encoder_ppr: 2048          # pulses per revolution, x4 decoding
     angle_noise: 0.0           # rad, std, added before quantising
-    tension_noise: 0.0         # N, std
+    tension_noise: 0.02        # N, std of the load cells (slack cables read 0 +- noise)
     true_velocity: false       # publish the causal estimate from the angles, as the hardware bridge
     velocity_cutoff: 20.0      # Hz, low-pass corner of that estimate
     initial_jitter: 0.01       # rad, std of the initial joint angles (from the seed)

@@ -112,7 +112,7 @@ def test_hard_stops_hold_under_full_tension():
 
 
 def test_tendons_only_pull():
-    plant = QuadPlant()
+    plant = QuadPlant(PlantConfig(tension_noise_n=0.0))
     plant.reset(MID_POSE)
     _run(plant, np.full(12, -10.0), 0.3)
     state = plant.read()

@@ -182,7 +182,7 @@ def _leg_xml(leg: str, dim: QuadDimensions, cable: dict[str, tuple[float, float,
         path.append(f'<site site="{leg}_{m}_attach"/>')
         body = "\n        ".join(path)
         tendons.append(f"""
-    <spatial name="{leg}_{m}" range="0 {length:.6g}" rgba="0.1 0.1 0.1 1">
+    <spatial name="{leg}_{m}" range="0 {length:.6g}" rgba="0.75 0.1 0.1 1">
         {body}
     </spatial>""")
 
@@ -222,7 +222,7 @@ def _document(dim: QuadDimensions, cable: dict[str, tuple[float, float, float]])
            solreflimit="{_fmt(*dim.stop_solref)}" solimplimit="{_fmt(*dim.stop_solimp)}"/>
     <geom contype="0" conaffinity="0"/>
     <site size="0.0025" rgba="0.9 0.1 0.1 1"/>
-    <tendon limited="true" width="0.0012" frictionloss="{dim.cable_friction_n}"
+    <tendon limited="true" width="0.0015" frictionloss="{dim.cable_friction_n}"
             solreflimit="{_fmt(*dim.cable_solref)}"/>
     <default class="segment">
       <geom type="capsule" size="{dim.segment_radius_m}"/>
@@ -240,12 +240,14 @@ def _document(dim: QuadDimensions, cable: dict[str, tuple[float, float, float]])
   <asset>
     <texture name="grid" type="2d" builtin="checker" rgb1="0.82 0.84 0.86" rgb2="0.72 0.74 0.76"
              width="256" height="256"/>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.95 0.96 0.98" rgb2="0.7 0.74 0.8"
+             width="64" height="64"/>
     <material name="grid" texture="grid" texrepeat="8 8"/>
   </asset>
   <worldbody>
     <light pos="0.4 -0.6 1.2" dir="-0.3 0.5 -1" diffuse="0.8 0.8 0.8"/>
     <geom name="floor" type="plane" size="1 1 0.01" material="grid"/>
-    <camera name="side" pos="0.05 -0.75 0.42" xyaxes="1 0 0 0 0.15 1"/>
+    <camera name="side" pos="0.0 -0.62 0.3" xyaxes="1 0 0 0 0.1 1"/>
     <camera name="three_quarter" pos="0.55 -0.55 0.55" xyaxes="0.707 0.707 0 -0.3 0.3 0.906"/>
     <body name="chassis" pos="0 0 {dim.chassis_height_m}">
       <geom name="chassis" type="box" size="{_fmt(cx, cy, cz)}" rgba="0.55 0.55 0.6 1"/>

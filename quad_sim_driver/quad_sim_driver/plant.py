@@ -78,7 +78,7 @@ class PlantConfig:
     command_delay_s: float = field(default=0.003, metadata=_dyn("delay from a motor command to the motors (s)"))
     encoder_ppr: int = field(default=2048, metadata={"doc": "encoder pulses per revolution (x4 decoding)"})
     angle_noise_rad: float = field(default=0.0, metadata=_dyn("std of noise added to the angle before quantising"))
-    tension_noise_n: float = field(default=0.0, metadata=_dyn("std of noise on the measured tensions (N)"))
+    tension_noise_n: float = field(default=0.02, metadata=_dyn("std of noise on the measured tensions (N)"))
     true_velocity: bool = field(default=False, metadata=_dyn("publish the true joint velocity, not the estimate"))
     velocity_cutoff_hz: float = field(default=20.0, metadata={"doc": "low-pass corner of the velocity estimate"})
     initial_jitter_rad: float = field(default=0.01, metadata={"doc": "std of the random initial joint angles"})
@@ -183,6 +183,7 @@ class QuadPlant(RobotBackend):
         self._oracle_model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
         self._oracle_data = mujoco.MjData(self._oracle_model)
         self._jac = np.zeros((m.ntendon, m.nv))
+        self._arm_index = np.ix_(self._tendon_id, self._joint_dof)
 
         self._cfg = cfg
         self._rng = np.random.default_rng(cfg.seed)
@@ -366,7 +367,7 @@ class QuadPlant(RobotBackend):
         """
         m = self.model
         mujoco.mju_sparse2dense(self._jac, self.data.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
-        return -self._jac[np.ix_(self._tendon_id, self._joint_dof)]
+        return -self._jac[self._arm_index]
 
     def moment_arms(self, q: np.ndarray) -> np.ndarray:
         """Tendon moment arms (12 x 8, m) at the joint angles ``q`` (8, rad).
@@ -383,7 +384,7 @@ class QuadPlant(RobotBackend):
         mujoco.mj_tendon(m, d)
         jac = np.zeros((m.ntendon, m.nv))
         mujoco.mju_sparse2dense(jac, d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
-        return -jac[np.ix_(self._tendon_id, self._joint_dof)]
+        return -jac[self._arm_index]
 
     def inverse_dynamics(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """Joint torques (8, N m) the tendons must supply for angles, velocities, accelerations.

@@ -78,7 +78,7 @@ class DriverConfig:
     command_delay: float = field(default=0.003, metadata=_dyn("delay from a motor command to the motors (s)"))
     encoder_ppr: int = field(default=2048, metadata={"doc": "encoder pulses per revolution (x4 decoding)"})
     angle_noise: float = field(default=0.0, metadata=_dyn("std of encoder angle noise (rad)"))
-    tension_noise: float = field(default=0.0, metadata=_dyn("std of tension sensor noise (N)"))
+    tension_noise: float = field(default=0.02, metadata=_dyn("std of tension sensor noise (N)"))
     true_velocity: bool = field(default=False, metadata=_dyn("publish true joint velocities, not the estimate"))
     velocity_cutoff: float = field(default=20.0, metadata={"doc": "low-pass corner of the velocity estimate (Hz)"})
     initial_jitter: float = field(default=0.01, metadata={"doc": "std of the random initial joint angles (rad)"})
@@ -129,7 +129,21 @@ def validate_driver_config(cfg: DriverConfig) -> None:
         raise ValueError(f"watchdog_timeout={cfg.watchdog_timeout}: must be in (0, 10] s")
     if not (math.isfinite(cfg.diagnostics_period) and 0.05 <= cfg.diagnostics_period <= 3600.0):
         raise ValueError(f"diagnostics_period={cfg.diagnostics_period}: must be in [0.05, 3600] s")
-    validate_config(plant_config(cfg))
+    try:
+        validate_config(plant_config(cfg))
+    except ValueError as exc:
+        # Speak of the node's parameter names, not the plant's fields.
+        text = str(exc)
+        for plant_name, param in _PARAM_OF_PLANT_FIELD.items():
+            text = text.replace(plant_name, param)
+        raise ValueError(text) from None
+
+
+_PARAM_OF_PLANT_FIELD = {
+    "command_delay_s": "command_delay", "angle_noise_rad": "angle_noise", "tension_noise_n": "tension_noise",
+    "velocity_cutoff_hz": "velocity_cutoff", "initial_jitter_rad": "initial_jitter",
+    "sample_period_s": "1/control_rate", "physics_dt_s": "1/physics_rate",
+}
 
 
 class SimDriverNode(Node):

@@ -14,7 +14,7 @@
            solreflimit="0.002 1" solimplimit="0.95 0.99 0.001"/>
     <geom contype="0" conaffinity="0"/>
     <site size="0.0025" rgba="0.9 0.1 0.1 1"/>
-    <tendon limited="true" width="0.0012" frictionloss="0.15"
+    <tendon limited="true" width="0.0015" frictionloss="0.15"
             solreflimit="0.02 0.7"/>
     <default class="segment">
       <geom type="capsule" size="0.008"/>
@@ -32,12 +32,14 @@
   <asset>
     <texture name="grid" type="2d" builtin="checker" rgb1="0.82 0.84 0.86" rgb2="0.72 0.74 0.76"
              width="256" height="256"/>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.95 0.96 0.98" rgb2="0.7 0.74 0.8"
+             width="64" height="64"/>
     <material name="grid" texture="grid" texrepeat="8 8"/>
   </asset>
   <worldbody>
     <light pos="0.4 -0.6 1.2" dir="-0.3 0.5 -1" diffuse="0.8 0.8 0.8"/>
     <geom name="floor" type="plane" size="1 1 0.01" material="grid"/>
-    <camera name="side" pos="0.05 -0.75 0.42" xyaxes="1 0 0 0 0.15 1"/>
+    <camera name="side" pos="0.0 -0.62 0.3" xyaxes="1 0 0 0 0.1 1"/>
     <camera name="three_quarter" pos="0.55 -0.55 0.55" xyaxes="0.707 0.707 0 -0.3 0.3 0.906"/>
     <body name="chassis" pos="0 0 0.35">
       <geom name="chassis" type="box" size="0.12 0.05 0.02" rgba="0.55 0.55 0.6 1"/>
@@ -251,76 +253,76 @@
     </body>
   </worldbody>
   <tendon>
-    <spatial name="fl_m0" range="0 0.173377" rgba="0.1 0.1 0.1 1">
+    <spatial name="fl_m0" range="0 0.173377" rgba="0.75 0.1 0.1 1">
         <site site="fl_m0_spool"/>
         <geom geom="fl_hip_wrap" sidesite="fl_hip_out"/>
         <site site="fl_m0_via"/>
         <geom geom="fl_knee_wrap" sidesite="fl_knee_out"/>
         <site site="fl_m0_attach"/>
     </spatial>
-    <spatial name="fl_m1" range="0 0.10094" rgba="0.1 0.1 0.1 1">
+    <spatial name="fl_m1" range="0 0.10094" rgba="0.75 0.1 0.1 1">
         <site site="fl_m1_spool"/>
         <geom geom="fl_hip_wrap" sidesite="fl_hip_in"/>
         <site site="fl_m1_attach"/>
     </spatial>
-    <spatial name="fl_m2" range="0 0.207873" rgba="0.1 0.1 0.1 1">
+    <spatial name="fl_m2" range="0 0.207873" rgba="0.75 0.1 0.1 1">
         <site site="fl_m2_spool"/>
         <geom geom="fl_hip_wrap" sidesite="fl_hip_out"/>
         <site site="fl_m2_via"/>
         <geom geom="fl_knee_wrap" sidesite="fl_knee_in"/>
         <site site="fl_m2_attach"/>
     </spatial>
-    <spatial name="fr_m0" range="0 0.173377" rgba="0.1 0.1 0.1 1">
+    <spatial name="fr_m0" range="0 0.173377" rgba="0.75 0.1 0.1 1">
         <site site="fr_m0_spool"/>
         <geom geom="fr_hip_wrap" sidesite="fr_hip_out"/>
         <site site="fr_m0_via"/>
         <geom geom="fr_knee_wrap" sidesite="fr_knee_out"/>
         <site site="fr_m0_attach"/>
     </spatial>
-    <spatial name="fr_m1" range="0 0.10094" rgba="0.1 0.1 0.1 1">
+    <spatial name="fr_m1" range="0 0.10094" rgba="0.75 0.1 0.1 1">
         <site site="fr_m1_spool"/>
         <geom geom="fr_hip_wrap" sidesite="fr_hip_in"/>
         <site site="fr_m1_attach"/>
     </spatial>
-    <spatial name="fr_m2" range="0 0.207873" rgba="0.1 0.1 0.1 1">
+    <spatial name="fr_m2" range="0 0.207873" rgba="0.75 0.1 0.1 1">
         <site site="fr_m2_spool"/>
         <geom geom="fr_hip_wrap" sidesite="fr_hip_out"/>
         <site site="fr_m2_via"/>
         <geom geom="fr_knee_wrap" sidesite="fr_knee_in"/>
         <site site="fr_m2_attach"/>
     </spatial>
-    <spatial name="hl_m0" range="0 0.173377" rgba="0.1 0.1 0.1 1">
+    <spatial name="hl_m0" range="0 0.173377" rgba="0.75 0.1 0.1 1">
         <site site="hl_m0_spool"/>
         <geom geom="hl_hip_wrap" sidesite="hl_hip_out"/>
         <site site="hl_m0_via"/>
         <geom geom="hl_knee_wrap" sidesite="hl_knee_out"/>
         <site site="hl_m0_attach"/>
     </spatial>
-    <spatial name="hl_m1" range="0 0.10094" rgba="0.1 0.1 0.1 1">
+    <spatial name="hl_m1" range="0 0.10094" rgba="0.75 0.1 0.1 1">
         <site site="hl_m1_spool"/>
         <geom geom="hl_hip_wrap" sidesite="hl_hip_in"/>
         <site site="hl_m1_attach"/>
     </spatial>
-    <spatial name="hl_m2" range="0 0.207873" rgba="0.1 0.1 0.1 1">
+    <spatial name="hl_m2" range="0 0.207873" rgba="0.75 0.1 0.1 1">
         <site site="hl_m2_spool"/>
         <geom geom="hl_hip_wrap" sidesite="hl_hip_out"/>
         <site site="hl_m2_via"/>
         <geom geom="hl_knee_wrap" sidesite="hl_knee_in"/>
         <site site="hl_m2_attach"/>
     </spatial>
-    <spatial name="hr_m0" range="0 0.173377" rgba="0.1 0.1 0.1 1">
+    <spatial name="hr_m0" range="0 0.173377" rgba="0.75 0.1 0.1 1">
         <site site="hr_m0_spool"/>
         <geom geom="hr_hip_wrap" sidesite="hr_hip_out"/>
         <site site="hr_m0_via"/>
         <geom geom="hr_knee_wrap" sidesite="hr_knee_out"/>
         <site site="hr_m0_attach"/>
     </spatial>
-    <spatial name="hr_m1" range="0 0.10094" rgba="0.1 0.1 0.1 1">
+    <spatial name="hr_m1" range="0 0.10094" rgba="0.75 0.1 0.1 1">
         <site site="hr_m1_spool"/>
         <geom geom="hr_hip_wrap" sidesite="hr_hip_in"/>
         <site site="hr_m1_attach"/>
     </spatial>
-    <spatial name="hr_m2" range="0 0.207873" rgba="0.1 0.1 0.1 1">
+    <spatial name="hr_m2" range="0 0.207873" rgba="0.75 0.1 0.1 1">
         <site site="hr_m2_spool"/>
         <geom geom="hr_hip_wrap" sidesite="hr_hip_out"/>
         <site site="hr_m2_via"/>
