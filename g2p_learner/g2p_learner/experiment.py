@@ -1,6 +1,8 @@
 """What the experiment scripts need from Python: settings, the plant change, its reach, goals.
 
     python -m g2p_learner.experiment shell [--config FILE] [--set KEY=VALUE ...]
+    python -m g2p_learner.experiment adaptation [--adaptation FILE] [--set KEY=VALUE ...]
+    python -m g2p_learner.experiment learner [--adaptation FILE]
     python -m g2p_learner.experiment plant (change|restore) [--adaptation FILE] [--sim-config FILE]
     python -m g2p_learner.experiment reach [--adaptation FILE] [--trajectory-config FILE] [...]
     python -m g2p_learner.experiment verdict REPORT_DIR [--adaptation FILE]
@@ -8,6 +10,8 @@
 - ``shell`` prints the experiment settings (``config/experiment.yaml``, overridden by
   ``--set``) as shell assignments (``G2P_BABBLE_S=300.0`` ...) after checking them, for the
   scripts to ``eval``.
+- ``adaptation`` prints the adaptation's trial counts the same way; ``learner`` prints its
+  learner parameter overrides as ``NAME:=VALUE`` lines.
 - ``plant change`` prints the adaptation's plant change (``config/experiment_adaptation.yaml``)
   as ``NAME<TAB>VALUE`` lines for ``ros2 param set /sim_driver NAME VALUE``; ``plant restore``
   prints the same parameters at the values the sim driver started with
@@ -395,11 +399,14 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("shell", help="print the experiment settings as shell assignments")
     p.add_argument("--config", type=Path, default=_default("experiment.yaml"))
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p = sub.add_parser("adaptation", help="print the adaptation's trial counts as shell assignments")
+    p.add_argument("--adaptation", type=Path, default=_default("experiment_adaptation.yaml"))
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p = sub.add_parser("plant", help="print the plant change or its restoration as NAME<TAB>VALUE lines")
     p.add_argument("which", choices=("change", "restore"))
     p.add_argument("--adaptation", type=Path, default=_default("experiment_adaptation.yaml"))
     p.add_argument("--sim-config", type=Path, default=_default("sim_driver.yaml"))
-    p = sub.add_parser("learner", help="print the adaptation's learner parameters as -p NAME:=VALUE words")
+    p = sub.add_parser("learner", help="print the adaptation's learner parameters as NAME:=VALUE lines")
     p.add_argument("--adaptation", type=Path, default=_default("experiment_adaptation.yaml"))
     p = sub.add_parser("reach", help="check that the changed plant can still do the task")
     p.add_argument("--adaptation", type=Path, default=_default("experiment_adaptation.yaml"))
@@ -414,6 +421,21 @@ def main(argv: list[str] | None = None) -> int:
         if args.cmd == "shell":
             sys.stdout.write(shell_assignments(load_experiment(args.config, args.set)))
             return 0
+        if args.cmd == "adaptation":
+            ad = load_adaptation(args.adaptation)
+            changes = {}
+            for item in args.set:
+                k, _, v = item.partition("=")
+                if k not in ("changed_trials", "restored_trials"):
+                    raise ExperimentError(f"--set {item!r}: only changed_trials and restored_trials can be set here")
+                try:
+                    changes[k] = int(v)
+                except ValueError:
+                    raise ExperimentError(f"--set {item!r}: {k} must be a whole number") from None
+            ad = replace(ad, **changes)
+            ad.validate()
+            print(f"G2P_CHANGED_TRIALS={ad.changed_trials}\nG2P_RESTORED_TRIALS={ad.restored_trials}")
+            return 0
         if args.cmd == "plant":
             ad = load_adaptation(args.adaptation)
             values = ad.change if args.which == "change" else sim_start_values(args.sim_config, list(ad.change))
@@ -422,7 +444,8 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if args.cmd == "learner":
             ad = load_adaptation(args.adaptation)
-            print(" ".join(shlex.quote(f"{k}:={ros_value(v)}") for k, v in ad.learner.items()))
+            for k, v in ad.learner.items():
+                print(f"{k}:={ros_value(v)}")
             return 0
         if args.cmd == "reach":
             return _reach_cli(args)

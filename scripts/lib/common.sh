@@ -65,7 +65,9 @@ g2p_start() {
   local name=$1; shift
   [ -n "$G2P_LOG_DIR" ] || g2p_die "internal: G2P_LOG_DIR is not set before g2p_start"
   mkdir -p "$G2P_LOG_DIR"
-  setsid "$@" >"$G2P_LOG_DIR/$name.log" 2>&1 </dev/null &
+  # A background command of a non-interactive shell starts with SIGINT ignored, and a
+  # program cannot tell; env restores the default so that SIGINT stops it as Ctrl-C would.
+  setsid env --default-signal=INT,QUIT "$@" >"$G2P_LOG_DIR/$name.log" 2>&1 </dev/null &
   local pid=$!
   G2P_NAMES+=("$name")
   G2P_PGIDS+=("$pid")

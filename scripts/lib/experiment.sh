@@ -123,8 +123,9 @@ g2p_exp_start_graph() {
   g2p_start recorder ros2 run g2p_learner recorder --ros-args \
     --params-file "$G2P_CONFIG_DIR/recorder.yaml" "${sim[@]}" \
     -p "output:=$G2P_OUT/bag" -p "topics:=[${G2P_RECORD_TOPICS//,/, }]"
+  # The sim driver is the clock (it publishes /clock), so it alone runs on wall time.
   g2p_start sim_driver ros2 run quad_sim_driver sim_driver --ros-args \
-    --params-file "$G2P_CONFIG_DIR/sim_driver.yaml" "${sim[@]}" \
+    --params-file "$G2P_CONFIG_DIR/sim_driver.yaml" \
     -p "seed:=$G2P_SEED" -p "clock_mode:=$G2P_CLOCK_MODE"
   g2p_start trajectory_generator ros2 run trajectory_gen trajectory_generator --ros-args \
     --params-file "$G2P_CONFIG_DIR/trajectory_generator.yaml" "${sim[@]}" -p "task:=$G2P_TASK"
@@ -141,7 +142,7 @@ g2p_exp_start_graph() {
   # One progress line on this terminal while the run goes on.
   local plain=()
   [ -t 1 ] || plain=(--plain)
-  setsid python -m g2p_learner.progress --trials "$G2P_TOTAL_TRIALS" --babble-s "$G2P_BABBLE_S" \
+  setsid env --default-signal=INT,QUIT python -m g2p_learner.progress --trials "$G2P_TOTAL_TRIALS" --babble-s "$G2P_BABBLE_S" \
     --trial-s "$G2P_TRIAL_S" "${plain[@]}" </dev/null &
   G2P_NAMES+=(progress)
   G2P_PGIDS+=("$!")
