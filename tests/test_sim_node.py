@@ -290,6 +290,40 @@ def test_pause_step_and_reset_services(procs, harness_factory):
     assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps), "stamps must stay unique and increasing"
 
 
+def test_divergence_is_reset_and_never_published(ros_domain):
+    """A real MuJoCo blow-up inside the node: logged, reset, and no bad sample reaches a topic."""
+    import rclpy
+    from rclpy.context import Context
+
+    from quad_sim_driver.sim_driver_node import SimDriverNode
+
+    h = Harness(policy=None, command_publisher=False)
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = SimDriverNode(context=ctx)
+    try:
+        wait_for(lambda: node._pub_joints.get_subscription_count() > 0, 30, "the probe to match")
+        node._advance()
+        wait_for(lambda: h.count() >= 1, 10, "a first tick")
+        node.plant.data.qvel[:] = 1e12  # the integration blows up in the next step
+        node._advance()
+        wait_for(lambda: h.count() >= 2, 10, "the tick after the reset")
+        node._advance()
+        wait_for(lambda: h.count() >= 3, 10, "a normal tick")
+        assert node.counters()["physics_resets"] == 1
+        with h.lock:
+            msgs = list(h.joints)
+        for m in msgs:
+            assert all(math.isfinite(v) for v in (*m.position, *m.velocity)), "a diverged state was published"
+        stamps = h.stamps()
+        assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
+        assert max(abs(v) for v in msgs[-1].position) < 0.1, "the state after the reset hangs near zero"
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        h.close()
+
+
 @pytest.mark.parametrize("params, words", [({"clock_mode": "sideways"}, "clock_mode"),
                                            ({"control_rate": 300.0}, "whole multiple"),
                                            ({"use_sim_time": True}, "use_sim_time")])

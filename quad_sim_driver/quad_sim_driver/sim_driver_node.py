@@ -149,8 +149,8 @@ _PARAM_OF_PLANT_FIELD = {
 class SimDriverNode(Node):
     """The simulated robot as a ROS node (see the module docstring)."""
 
-    def __init__(self) -> None:
-        super().__init__("sim_driver")
+    def __init__(self, **node_kwargs) -> None:
+        super().__init__("sim_driver", **node_kwargs)
         self._params = ParamBinder(self, DriverConfig(), validate_driver_config, self._on_config)
         cfg = self._params.config
         if self.get_parameter("use_sim_time").value:
