@@ -61,6 +61,12 @@ def test_step_response_in_lockstep_with_the_sim_driver(procs):
             TendonState, "/quad/tendon_state", lambda m: tension.__setitem__(stamp_to_ns(m.header.stamp),
                                                                            np.array(m.tension)), CONTROL)
         tn.node.create_subscription(MotorCommand, "/quad/motor_command", commands.append, CONTROL)
+        # The driver starts ticking once someone subscribes to joint states: see both of its
+        # peers' publishers first, so that no early tick is missed here.
+        for topic in ("/quad/motor_command", "/quad/tendon_state"):
+            wait_for(lambda t=topic: tn.node.count_publishers(t) > 0, 60, f"a publisher on {topic}")
+        wait_for(lambda: tn.node.count_subscribers("/quad/activation") > 0, 60, "the controller's subscription")
+        time.sleep(1.0)
         tn.node.create_subscription(JointState, "/quad/joint_states", on_joints, CONTROL)
         wait_for(done.is_set, 180, "300 lockstep ticks")
         time.sleep(0.5)  # let the last commands arrive
