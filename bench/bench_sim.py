@@ -156,6 +156,8 @@ def main() -> int:
     print(f"sim_driver lockstep, {args.hops} hop(s) per tick over ROS: {ros_rtf:6.1f} x real time "
           f"({per_tick_ms:.2f} ms wall per tick)")
     print(f"ratio ROS lockstep / bare physics: {ros_rtf / plant_rtf:.3f}")
+    print(f"per tick: driver work {counters['tick_work_ms']} ms (physics, messages), "
+          f"wait for the command {counters['command_wait_ms']} ms (the rest of the chain)")
     print("driver counters: " + ", ".join(f"{k}={counters[k]}" for k in
                                           ("ticks", "lockstep_timeouts", "stale_commands", "rejected_commands")))
     return 0

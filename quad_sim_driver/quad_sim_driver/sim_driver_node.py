@@ -183,6 +183,11 @@ class SimDriverNode(Node):
              "watchdog_trips", "physics_resets", "missed_deadlines"), 0)
         self._start_wall = time.monotonic()
         self._start_sim_s = self.plant.time_s
+        # Per-tick wall time: the driver's own work, and (lockstep) the wait for the graph.
+        self._busy_s = 0.0
+        self._wait_s = 0.0
+        self._timed_ticks = 0
+        self._timed_waits = 0
 
         if self._lockstep:
             poll_s = min(0.02, cfg.lockstep_timeout / 4)
@@ -222,6 +227,12 @@ class SimDriverNode(Node):
 
     def _advance(self) -> None:
         """Step the physics one control period with the commands written so far; publish."""
+        t0 = time.monotonic()
+        self._advance_untimed()
+        self._busy_s += time.monotonic() - t0
+        self._timed_ticks += 1
+
+    def _advance_untimed(self) -> None:
         now_ns = self.plant.time_ns
         if self._driven and now_ns - self._last_cmd_ns >= self._watchdog_ns:
             self.plant.write(np.zeros(N_TENDONS))
@@ -313,6 +324,8 @@ class SimDriverNode(Node):
                 return
         self._accept(voltage)
         if self._lockstep:
+            self._wait_s += time.monotonic() - self._published_wall
+            self._timed_waits += 1
             self._command_settled()
 
     def _accept(self, voltage: np.ndarray) -> None:
@@ -374,7 +387,11 @@ class SimDriverNode(Node):
             message="paused" if self._paused else self._params.config.clock_mode,
         )
         values = {**self._counts, "sim_time_s": f"{self.plant.time_s:.3f}",
-                  "real_time_factor": f"{sim / wall:.2f}" if wall > 0 else "0"}
+                  "real_time_factor": f"{sim / wall:.2f}" if wall > 0 else "0",
+                  "tick_work_ms": f"{1e3 * self._busy_s / max(self._timed_ticks, 1):.3f}",
+                  "command_wait_ms": f"{1e3 * self._wait_s / max(self._timed_waits, 1):.3f}"}
+        self._busy_s = self._wait_s = 0.0
+        self._timed_ticks = self._timed_waits = 0
         if any(self._counts[k] for k in ("rejected_commands", "lockstep_timeouts", "physics_resets")):
             status.level = DiagnosticStatus.WARN
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
