@@ -45,13 +45,29 @@ def _field_kind(field: dataclasses.Field, default: Any) -> tuple[int, type | Non
     return _SCALAR_TYPES[type(default)], None
 
 
-def _coerce(value: Any, default: Any, elem: type | None) -> Any:
-    """Turn a parameter value into the dataclass field's Python type."""
+def _coerce(name: str, value: Any, default: Any, elem: type | None) -> Any:
+    """Turn a parameter value into the dataclass field's Python type.
+
+    Whole numbers are accepted where a float is declared (``-p period:=4``), as a user
+    expects; anything else of the wrong type is refused.
+
+    Raises:
+        ValueError: if the value has the wrong type.
+    """
+    want = elem if elem is not None else type(default)
+
+    def one(v: Any) -> Any:
+        if want is float and isinstance(v, int | float) and not isinstance(v, bool):
+            return float(v)
+        if isinstance(v, want) and not (want is int and isinstance(v, bool)):
+            return v
+        raise ValueError(f"parameter {name}: expected {want.__name__}, got {type(v).__name__} {v!r}")
+
     if elem is not None:
-        return tuple(elem(v) for v in value)
-    if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
-        return float(value)
-    return value
+        if isinstance(value, str | bytes) or not hasattr(value, "__iter__"):
+            raise ValueError(f"parameter {name}: expected a list of {want.__name__}, got {value!r}")
+        return tuple(one(v) for v in value)
+    return one(value)
 
 
 class ParamBinder(Generic[C]):
@@ -86,17 +102,20 @@ class ParamBinder(Generic[C]):
             default = getattr(defaults, field.name)
             ptype, elem = _field_kind(field, default)
             dynamic = bool(field.metadata.get("dynamic", False))
+            # Float parameters take whole numbers too; their type is checked in _coerce.
+            numeric = (elem or type(default)) is float
             descriptor = ParameterDescriptor(
                 name=field.name,
-                type=ptype,
+                type=ParameterType.PARAMETER_NOT_SET if numeric else ptype,
                 description=field.metadata.get("doc", ""),
                 read_only=not dynamic,
+                dynamic_typing=numeric,
             )
             declared = node.declare_parameter(
                 field.name, list(default) if elem is not None else default, descriptor
             )
             self._fields[field.name] = (field, default, elem)
-            values[field.name] = _coerce(declared.value, default, elem)
+            values[field.name] = _coerce(field.name, declared.value, default, elem)
         config = dataclasses.replace(defaults, **values)
         self._validate(config)
         self._config: C = config
@@ -115,7 +134,7 @@ class ParamBinder(Generic[C]):
             if p.name not in self._fields:
                 continue  # e.g. use_sim_time, handled by rclpy
             _, default, elem = self._fields[p.name]
-            changes[p.name] = _coerce(p.value, default, elem)
+            changes[p.name] = _coerce(p.name, p.value, default, elem)
         return dataclasses.replace(self._config, **changes)
 
     def _on_set(self, params: list[Parameter]) -> SetParametersResult:
