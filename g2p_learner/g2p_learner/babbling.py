@@ -36,11 +36,19 @@ class BabbleConfig:
     hold_min_s: float = 0.05
     hold_max_s: float = 0.5
     hold_mean_s: float = 0.2
+    scale: tuple[float, ...] = ()
+
+    def ranges(self, n_motors: int) -> tuple[np.ndarray, np.ndarray]:
+        """Per-motor (low, high): [low, high] times the motor's scale (scales repeat per leg)."""
+        scale = np.ones(n_motors) if not self.scale else np.resize(np.asarray(self.scale, float), n_motors)
+        return self.low * scale, self.high * scale
 
     def validate(self) -> None:
         """Raise ValueError with the reason if the settings make no sense."""
         if not 0.0 <= self.low < self.high <= 1.0:
             raise ValueError(f"babble range must satisfy 0 <= low < high <= 1, got [{self.low}, {self.high}]")
+        if self.scale and not all(0.0 < s and self.high * s <= 1.0 for s in self.scale):
+            raise ValueError(f"babble scales must be > 0 and keep high * scale <= 1, got {self.scale}")
         if self.hold not in HOLD_DISTRIBUTIONS:
             raise ValueError(f"babble hold distribution must be one of {HOLD_DISTRIBUTIONS}, got {self.hold!r}")
         if not 0.0 < self.hold_min_s <= self.hold_max_s:
@@ -69,12 +77,13 @@ class BabbleSchedule:
         # One generator per motor, so that each motor's sequence of (value, hold) depends on the
         # seed alone, not on when (or how often) the schedule is asked.
         self._rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(self.n_motors)]
-        self._value = np.array([self._draw_value(r) for r in self._rngs])
+        self._low, self._high = config.ranges(self.n_motors)
+        self._value = np.array([self._draw_value(r, m) for m, r in enumerate(self._rngs)])
         self._next_switch_s = np.array([self._draw_hold(r) for r in self._rngs])
         self._last_t_s = 0.0
 
-    def _draw_value(self, rng: np.random.Generator) -> float:
-        return float(rng.uniform(self.config.low, self.config.high))
+    def _draw_value(self, rng: np.random.Generator, m: int) -> float:
+        return float(rng.uniform(self._low[m], self._high[m]))
 
     def _draw_hold(self, rng: np.random.Generator) -> float:
         c = self.config
@@ -100,6 +109,6 @@ class BabbleSchedule:
         for m in np.flatnonzero(self._next_switch_s <= t_s):
             rng = self._rngs[m]
             while self._next_switch_s[m] <= t_s:
-                self._value[m] = self._draw_value(rng)
+                self._value[m] = self._draw_value(rng, m)
                 self._next_switch_s[m] += self._draw_hold(rng)
         return self._value.copy()

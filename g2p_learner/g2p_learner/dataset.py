@@ -14,8 +14,13 @@ pairs are derived from it on demand, so nothing is lost if the derivation change
 - Per leg: leg l's inputs are its (hip, knee) q, q', q'' (6 values, in that order) and its
   outputs the activations of its three tendons (m0, m1, m2).
 
-Sample weights (for lifelong learning after a plant change) are computed per segment, see
-:class:`Weighting`. Data sets save to and load from a single ``.npz`` file.
+Sample weights are computed per leg and sample (see :meth:`Dataset.weights`): per segment,
+for lifelong learning after a plant change (:class:`Weighting`), times a mask that drops the
+samples where a joint of the leg rests against one of its ends. The ends are not told to the
+learner: they are the extreme angles seen while babbling. Against a hard stop the kinematics
+say nothing about the activations (the stop takes up any torque), and random babbling spends
+much of its time there, so those samples would only teach the maps the babbling average.
+Data sets save to and load from a single ``.npz`` file.
 """
 from __future__ import annotations
 
@@ -226,7 +231,10 @@ class Dataset:
         smoothing: the offline differentiator.
     """
 
-    def __init__(self, lag_ticks: int = 0, smoothing: Smoothing | None = None) -> None:
+    def __init__(self, lag_ticks: int = 0, smoothing: Smoothing | None = None, limit_margin_rad: float = 0.0) -> None:
+        if not limit_margin_rad >= 0:
+            raise ValueError(f"limit_margin_rad must be >= 0, got {limit_margin_rad}")
+        self.limit_margin_rad = float(limit_margin_rad)
         self.smoothing = smoothing or Smoothing()
         self.smoothing.validate()
         if lag_ticks < 0:
@@ -274,19 +282,43 @@ class Dataset:
             return np.zeros((N_LEGS, 0, N_INPUTS)), np.zeros((N_LEGS, 0, N_OUTPUTS))
         return np.concatenate(xs, axis=1), np.concatenate(ys, axis=1)
 
+    def joint_ends(self) -> np.ndarray | None:
+        """(8, 2) smallest and largest angle of each joint seen while babbling (None before any)."""
+        babble = [s.position for s in self.segments if s.kind == "babble" and len(s)]
+        if not babble:
+            return None
+        q = np.concatenate(babble, axis=0)
+        return np.stack([q.min(axis=0), q.max(axis=0)], axis=1)
+
+    def free_mask(self, X: np.ndarray) -> np.ndarray:
+        """(4, n) True where no joint of the leg is within ``limit_margin_rad`` of its babbling ends."""
+        ends = self.joint_ends()
+        if ends is None or self.limit_margin_rad <= 0:
+            return np.ones(X.shape[:2], dtype=bool)
+        joints = np.array([leg_joint_indices(leg) for leg in LEGS])  # (4, 2)
+        lo = ends[joints, 0][:, None, :] + self.limit_margin_rad  # (4, 1, 2)
+        hi = ends[joints, 1][:, None, :] - self.limit_margin_rad
+        q = X[:, :, 0:2]
+        return np.all((q > lo) & (q < hi), axis=2)
+
     def weights(self, weighting: Weighting) -> np.ndarray:
-        """Per-sample weights (n,), in the order of :meth:`arrays`, normalised to mean 1."""
+        """Per-leg sample weights (4, n), in the order of :meth:`arrays`.
+
+        The segment weighting times the free-of-stops mask, normalised so that each leg's
+        weights average 1 over the samples that count.
+        """
         weighting.validate()
         sizes = np.array([x.shape[1] for x in self._X], dtype=np.float64)
         if sizes.sum() == 0:
-            return np.zeros(0)
+            return np.zeros((N_LEGS, 0))
         if weighting.scheme == "uniform":
             per_seg = np.ones_like(sizes)
         else:
             age = np.arange(len(sizes))[::-1].astype(np.float64)  # the newest segment has age 0
             per_seg = np.maximum(weighting.floor, 0.5 ** (age / weighting.half_life))
-        w = np.repeat(per_seg, sizes.astype(np.int64))
-        return w / w.mean()
+        w = np.repeat(per_seg, sizes.astype(np.int64))[None, :] * self.free_mask(self.arrays()[0])
+        total = w.sum(axis=1, keepdims=True)
+        return np.where(total > 0, w * w.shape[1] / np.maximum(total, 1e-12), 0.0)
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | os.PathLike) -> None:
@@ -295,6 +327,7 @@ class Dataset:
         n = [len(s) for s in self.segments]
         arrays = {
             "lag_ticks": np.array(self.lag_ticks),
+            "limit_margin_rad": np.array(self.limit_margin_rad),
             "smoothing": np.array([self.smoothing.window, self.smoothing.order]),
             "seg_kind": np.array([s.kind for s in self.segments], dtype="<U8"),
             "seg_index": np.array([s.index for s in self.segments], dtype=np.int64),
@@ -324,7 +357,8 @@ class Dataset:
             if missing:
                 raise ValueError(f"{path} is not a learner data set (missing {sorted(missing)})")
             window, order = (int(v) for v in f["smoothing"])
-            ds = cls(int(f["lag_ticks"]), Smoothing(window, order))
+            margin = float(f["limit_margin_rad"]) if "limit_margin_rad" in f.files else 0.0
+            ds = cls(int(f["lag_ticks"]), Smoothing(window, order), margin)
             offsets = np.concatenate([[0], np.cumsum(f["seg_len"])])
             t, pos, act = f["t_s"], f["position"], f["activation"]
             for k, (kind, index) in enumerate(zip(f["seg_kind"], f["seg_index"], strict=True)):

@@ -45,6 +45,9 @@ class MapConfig:
             retraining time stays bounded as data accumulate.
         weight_decay: L2 penalty on the weights (Adam's weight_decay).
         threads: torch intra-op threads for training (the machine is shared).
+        clip_inputs: at run time, clip each input to the range it had in the babbling data
+            (a network extrapolates badly; a large feedback term would otherwise leave the
+            region the map was trained on).
     """
 
     hidden: int = 32
@@ -57,6 +60,7 @@ class MapConfig:
     max_steps_refine: int = 2000
     weight_decay: float = 0.0
     threads: int = 1
+    clip_inputs: bool = True
 
     def validate(self) -> None:
         """Raise ValueError with the reason for a setting that cannot work."""
@@ -120,6 +124,8 @@ class InverseMaps:
         }
         self.x_mean = np.zeros((N_LEGS, N_INPUTS))
         self.x_std = np.ones((N_LEGS, N_INPUTS))
+        self.x_lo = np.full((N_LEGS, N_INPUTS), -np.inf)
+        self.x_hi = np.full((N_LEGS, N_INPUTS), np.inf)
         self.fitted_scaler = False
         self.trained = False
         self._opt: torch.optim.Adam | None = None
@@ -131,11 +137,12 @@ class InverseMaps:
         return t.requires_grad_(True)
 
     # ------------------------------------------------------------------ scaling
-    def fit_scaler(self, X: np.ndarray) -> None:
+    def fit_scaler(self, X: np.ndarray, weights: np.ndarray | None = None) -> None:
         """Fix the input scaler from data (the babbling set): centre and spread of each input.
 
         Args:
             X: (4, n, 6) inputs.
+            weights: (4, n) or (n,) sample weights; samples of weight 0 do not count.
 
         Raises:
             ValueError: if X has the wrong shape or fewer than two samples.
@@ -143,9 +150,14 @@ class InverseMaps:
         X = np.asarray(X, dtype=np.float64)
         if X.ndim != 3 or X.shape[0] != N_LEGS or X.shape[2] != N_INPUTS or X.shape[1] < 2:
             raise ValueError(f"scaler needs inputs of shape ({N_LEGS}, n>=2, {N_INPUTS}), got {X.shape}")
-        self.x_mean = X.mean(axis=1)
-        std = X.std(axis=1)
+        w = np.ones(X.shape[:2]) if weights is None else np.broadcast_to(np.asarray(weights, float), X.shape[:2])
+        w = w / np.maximum(w.sum(axis=1, keepdims=True), 1e-12)
+        self.x_mean = np.einsum("ln,lni->li", w, X)
+        std = np.sqrt(np.einsum("ln,lni->li", w, (X - self.x_mean[:, None, :]) ** 2))
         self.x_std = np.where(std > 1e-9, std, 1.0)
+        for li in range(N_LEGS):
+            used = X[li][w[li] > 0] if np.any(w[li] > 0) else X[li]
+            self.x_lo[li], self.x_hi[li] = used.min(axis=0), used.max(axis=0)
         self.fitted_scaler = True
         self._refresh_numpy()
 
@@ -157,7 +169,7 @@ class InverseMaps:
         Args:
             X: (4, n, 6) inputs (unscaled).
             Y: (4, n, 3) target activations.
-            weights: (n,) per-sample weights (None = all 1).
+            weights: (n,) per-sample weights shared by the legs, or (4, n) per leg (None = all 1).
             warm_start: keep the current weights and Adam state; False re-initialises both.
             epochs: passes over the data (default: config.epochs_babble for a cold start,
                 config.epochs_refine for a warm one).
@@ -176,16 +188,20 @@ class InverseMaps:
                              f"got {X.shape} and {Y.shape}")
         if not self.fitted_scaler:
             raise ValueError("fit_scaler(babbling inputs) must be called before the first fit")
-        w = np.ones(n) if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
-        if w.size != n or np.any(w < 0) or not np.all(np.isfinite(w)):
-            raise ValueError(f"weights must be {n} finite values >= 0")
+        w = np.ones((N_LEGS, n)) if weights is None else np.asarray(weights, dtype=np.float64)
+        if w.ndim == 1 and w.size == n:
+            w = np.broadcast_to(w, (N_LEGS, n))
+        if w.shape != (N_LEGS, n) or np.any(w < 0) or not np.all(np.isfinite(w)):
+            raise ValueError(f"weights must be ({n},) or ({N_LEGS}, {n}) finite values >= 0, got shape {w.shape}")
+        if np.any(w.sum(axis=1) <= 0):
+            raise ValueError("every leg needs some samples with weight > 0")
         if not warm_start:
             self.reset_weights()
         if epochs is None:
             epochs = self.config.epochs_refine if self.trained else self.config.epochs_babble
         xs = torch.as_tensor((X - self.x_mean[:, None, :]) / self.x_std[:, None, :], dtype=torch.float32)
         ys = torch.as_tensor(Y, dtype=torch.float32)
-        ws = torch.as_tensor(w, dtype=torch.float32)
+        ws = torch.as_tensor(np.ascontiguousarray(w), dtype=torch.float32)
         if self._opt is None:
             self._opt = torch.optim.Adam(list(self.params.values()), lr=self.config.learning_rate,
                                          weight_decay=self.config.weight_decay)
@@ -203,7 +219,8 @@ class InverseMaps:
                 idx = perm[k * bs:(k + 1) * bs]
                 pred = self._forward(xs[:, idx])
                 err = ((pred - ys[:, idx]) ** 2).mean(dim=2)  # (4, b)
-                loss = (err * ws[idx]).sum(dim=1).div(ws[idx].sum().clamp_min(1e-12)).sum()
+                wb = ws[:, idx]
+                loss = ((err * wb).sum(dim=1) / wb.sum(dim=1).clamp_min(1e-12)).sum()
                 self._opt.zero_grad(set_to_none=True)
                 loss.backward()
                 self._opt.step()
@@ -232,8 +249,8 @@ class InverseMaps:
         err = ((pred - np.asarray(Y)) ** 2).mean(axis=2)  # (4, n)
         if weights is None:
             return float(err.mean())
-        w = np.asarray(weights, dtype=np.float64)
-        return float((err * w).sum(axis=1).mean() / max(w.sum(), 1e-12))
+        w = np.broadcast_to(np.asarray(weights, dtype=np.float64), err.shape)
+        return float(np.mean((err * w).sum(axis=1) / np.maximum(w.sum(axis=1), 1e-12)))
 
     # ------------------------------------------------------------------ prediction
     def _refresh_numpy(self) -> None:
@@ -253,8 +270,13 @@ class InverseMaps:
         return np.clip(out, 0.0, 1.0) if clip else out
 
     def predict(self, x: np.ndarray) -> np.ndarray:
-        """Activations for one tick: x (4, 6) per-leg kinematics -> (4, 3), clipped to 0..1."""
+        """Activations for one tick: x (4, 6) per-leg kinematics -> (4, 3), clipped to 0..1.
+
+        Inputs are first clipped to their babbling range if ``config.clip_inputs``.
+        """
         p = self._np
+        if self.config.clip_inputs:
+            x = np.clip(x, self.x_lo, self.x_hi)
         xs = (x - p["mean"]) * p["inv_std"]
         hid = _np_act(self.config.hidden_activation, np.einsum("li,lih->lh", xs, p["w1"]) + p["b1"][:, 0])
         out = np.einsum("lh,lho->lo", hid, p["w2"]) + p["b2"][:, 0]
@@ -271,6 +293,8 @@ class InverseMaps:
             "params": {k: v.detach().clone() for k, v in self.params.items()},
             "x_mean": torch.as_tensor(self.x_mean),
             "x_std": torch.as_tensor(self.x_std),
+            "x_lo": torch.as_tensor(self.x_lo),
+            "x_hi": torch.as_tensor(self.x_hi),
             "fitted_scaler": self.fitted_scaler,
             "trained": self.trained,
             "optimizer": None if self._opt is None else self._opt.state_dict(),
@@ -293,6 +317,8 @@ class InverseMaps:
                 maps.params[k].copy_(v)
         maps.x_mean = state["x_mean"].numpy().astype(np.float64)
         maps.x_std = state["x_std"].numpy().astype(np.float64)
+        maps.x_lo = state["x_lo"].numpy().astype(np.float64)
+        maps.x_hi = state["x_hi"].numpy().astype(np.float64)
         maps.fitted_scaler = bool(state["fitted_scaler"])
         maps.trained = bool(state["trained"])
         if state.get("optimizer") is not None:

@@ -5,7 +5,7 @@ ahead (``lag_ticks`` ticks, the same lag the training pairs use: the activation 
 up in the kinematics that much later), adds feedback from the measured angles, and asks each
 leg's map for its activations:
 
-    q_in   = q_d(t + L)
+    q_in   = q_d(t + L)   + kq e + kq_i integral(e)
     q'_in  = q'_d(t + L)  + kp_vel e
     q''_in = q''_d(t + L) + kv e' + kp e + ki integral(e)
 
@@ -13,6 +13,11 @@ with e = q_d(t) - q(t) and e' = q'_d(t) - q'(t), q' of the measured angles estim
 (:class:`g2p_common.kinematics.CausalDifferentiator`). With feedback off the maps see the
 desired kinematics alone. The error of a trial is the per-joint RMSE of the angles over the
 last half of the trial.
+
+A trial starts from wherever the legs rest. So that the first instants do not ask for a leap,
+the reference the controller follows starts at the measured pose and blends into the task
+over ``start_blend_s`` (a quintic blend of the initial offset, with its derivatives): it is
+the task's own path from then on, and only the last half of the trial is scored.
 """
 from __future__ import annotations
 
@@ -35,27 +40,36 @@ class FeedbackConfig:
 
     Attributes:
         enabled: False runs the maps alone on the desired kinematics.
+        kq: position error into the position input (dimensionless): the map then supplies the
+            static torque (gravity, mostly) of a pose beyond the desired one, which pulls the leg back.
+        kq_i: integral of the position error into the position input (1/s).
         kp: position error into the acceleration input (1/s^2).
         kv: velocity error into the acceleration input (1/s).
         kp_vel: position error into the velocity input (1/s).
         ki: integral of the position error into the acceleration input (1/s^3).
         integral_limit: bound on |integral(e)| (rad s), against wind-up.
         velocity_cutoff_hz: low-pass corner of the causal velocity estimate of the measured angles.
+        start_blend_s: time over which the reference blends from the starting pose into the task (s).
     """
 
     enabled: bool = True
+    kq: float = 0.0
+    kq_i: float = 0.0
     kp: float = 400.0
     kv: float = 40.0
     kp_vel: float = 0.0
     ki: float = 0.0
     integral_limit: float = 0.05
     velocity_cutoff_hz: float = 20.0
+    start_blend_s: float = 2.0
 
     def validate(self) -> None:
-        for name in ("kp", "kv", "kp_vel", "ki", "integral_limit"):
+        for name in ("kq", "kq_i", "kp", "kv", "kp_vel", "ki", "integral_limit"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"feedback {name} must be finite and >= 0, got {v}")
+        if not (np.isfinite(self.start_blend_s) and self.start_blend_s >= 0):
+            raise ValueError(f"start_blend_s must be >= 0, got {self.start_blend_s}")
         if not self.velocity_cutoff_hz > 0:
             raise ValueError(f"velocity_cutoff_hz must be > 0, got {self.velocity_cutoff_hz}")
 
@@ -124,6 +138,20 @@ class TrialController:
         self.lead_s = float(lead_s)
         self._diff = CausalDifferentiator(N_JOINTS, self.dt_s, min(feedback.velocity_cutoff_hz, 0.45 / self.dt_s))
         self._integral = np.zeros(N_JOINTS)
+        self._offset: np.ndarray | None = None
+
+    def reference(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The task's (q, q', q'') at ``t_s`` plus the fading start offset."""
+        q, qd, qdd = self.sample(t_s)
+        T = self.fb.start_blend_s
+        if self._offset is None or T <= 0 or t_s >= T:
+            return q, qd, qdd
+        s = max(t_s, 0.0) / T
+        # b(s) = 1 - (10 s^3 - 15 s^4 + 6 s^5): 1 -> 0 with zero slope and curvature at both ends.
+        b = 1.0 - s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+        db = -30.0 * s * s * (1.0 - s) ** 2 / T
+        ddb = -60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / (T * T)
+        return q + b * self._offset, qd + db * self._offset, qdd + ddb * self._offset
 
     def step(self, t_s: float, q_measured: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """One tick.
@@ -133,22 +161,27 @@ class TrialController:
             q_measured: the 8 measured angles of this tick.
 
         Returns:
-            (12 activations, (q_d, q'_d, q''_d) at ``t_s``).
+            (12 activations, the task's (q_d, q'_d, q''_d) at ``t_s``).
         """
-        qd_now = self.sample(t_s)
-        ahead = self.sample(t_s + self.lead_s) if self.lead_s > 0 else qd_now
+        if self._offset is None:
+            self._offset = np.asarray(q_measured, dtype=np.float64) - self.sample(t_s)[0]
+        task_now = self.sample(t_s)
+        ref_now = self.reference(t_s)
+        ahead = self.reference(t_s + self.lead_s) if self.lead_s > 0 else ref_now
         q_in, v_in, a_in = ahead[0], ahead[1].copy(), ahead[2].copy()
         q_meas, v_meas, _ = self._diff.update(q_measured)
+        qd_now = ref_now
         if self.fb.enabled:
             e = qd_now[0] - q_meas
             ev = qd_now[1] - v_meas
             lim = self.fb.integral_limit
             self._integral = np.clip(self._integral + e * self.dt_s, -lim, lim)
+            q_in = q_in + self.fb.kq * e + self.fb.kq_i * self._integral
             v_in += self.fb.kp_vel * e
             a_in += self.fb.kv * ev + self.fb.kp * e + self.fb.ki * self._integral
         x = map_inputs(q_in, v_in, a_in)
         assert x.shape == (N_LEGS, N_INPUTS)
-        return activations_from_legs(self.maps.predict(x)), qd_now
+        return activations_from_legs(self.maps.predict(x)), task_now
 
 
 class TrialLog:

@@ -50,14 +50,18 @@ class LearnerConfig:
     control_rate: float = field(default=100.0, metadata={"doc": "control tick rate of the driver (Hz)"})
     # babbling
     babble_low: float = field(default=0.0, metadata={"doc": "smallest babbling activation", "dynamic": True})
-    babble_high: float = field(default=1.0, metadata={"doc": "largest babbling activation", "dynamic": True})
+    babble_high: float = field(default=0.1, metadata={"doc": "largest babbling activation", "dynamic": True})
+    babble_scale: tuple[float, ...] = field(default=(1.0, 1.0, 1.0), metadata={
+        "doc": "per-tendon factor on the babbling range (m0, m1, m2 of each leg, or 12 values)", "dynamic": True})
     babble_hold: str = field(default="uniform", metadata={"doc": "hold distribution: uniform or exponential",
                                                           "dynamic": True})
     babble_hold_min: float = field(default=0.05, metadata={"doc": "shortest hold (s)", "dynamic": True})
     babble_hold_max: float = field(default=0.5, metadata={"doc": "longest hold (s)", "dynamic": True})
     babble_hold_mean: float = field(default=0.2, metadata={"doc": "mean hold, exponential (s)", "dynamic": True})
     # data
-    lag_ticks: int = field(default=0, metadata={"doc": "activation at tick i pairs with kinematics at i+lag"})
+    lag_ticks: int = field(default=2, metadata={"doc": "activation at tick i pairs with kinematics at i+lag"})
+    limit_margin: float = field(default=0.03, metadata={
+        "doc": "samples with a joint this close (rad) to its babbling extremes are not trained on"})
     smooth_window: int = field(default=9, metadata={"doc": "Savitzky-Golay window (ticks, odd)"})
     smooth_order: int = field(default=3, metadata={"doc": "Savitzky-Golay polynomial order"})
     weighting: str = field(default="uniform", metadata={"doc": "sample weighting: uniform or recency",
@@ -79,6 +83,9 @@ class LearnerConfig:
     train_threads: int = field(default=1, metadata={"doc": "torch threads for training"})
     # refinement
     feedback: bool = field(default=True, metadata={"doc": "position-error feedback in trials", "dynamic": True})
+    kq: float = field(default=0.0, metadata={"doc": "position error -> position input", "dynamic": True})
+    kq_i: float = field(default=0.0, metadata={"doc": "integral of position error -> position input (1/s)",
+                                               "dynamic": True})
     kp: float = field(default=400.0, metadata={"doc": "position error -> acceleration (1/s^2)", "dynamic": True})
     kv: float = field(default=40.0, metadata={"doc": "velocity error -> acceleration (1/s)", "dynamic": True})
     kp_vel: float = field(default=0.0, metadata={"doc": "position error -> velocity (1/s)", "dynamic": True})
@@ -88,6 +95,9 @@ class LearnerConfig:
                                                           "dynamic": True})
     velocity_cutoff_hz: float = field(default=20.0, metadata={"doc": "low-pass of the measured velocity (Hz)",
                                                               "dynamic": True})
+    start_blend: float = field(default=2.0, metadata={"doc": "blend from the starting pose into the task (s)",
+                                                      "dynamic": True})
+    clip_inputs: bool = field(default=True, metadata={"doc": "clip map inputs to their babbling range"})
     # persistence
     checkpoint_dir: str = field(default="", metadata={"doc": "checkpoint folder ('' = none)"})
     resume: bool = field(default=False, metadata={"doc": "continue from the checkpoint in checkpoint_dir"})
@@ -95,16 +105,16 @@ class LearnerConfig:
     # ------------------------------------------------------------------ derived settings
     def babble(self) -> BabbleConfig:
         return BabbleConfig(self.babble_low, self.babble_high, self.babble_hold, self.babble_hold_min,
-                            self.babble_hold_max, self.babble_hold_mean)
+                            self.babble_hold_max, self.babble_hold_mean, self.babble_scale)
 
     def maps(self) -> MapConfig:
         return MapConfig(self.hidden, self.hidden_activation, self.output_activation, self.learning_rate,
                          self.batch_size, self.epochs_babble, self.epochs_refine, self.max_steps_refine,
-                         self.weight_decay, self.train_threads)
+                         self.weight_decay, self.train_threads, self.clip_inputs)
 
     def feedback_config(self) -> FeedbackConfig:
-        return FeedbackConfig(self.feedback, self.kp, self.kv, self.kp_vel, self.ki, self.integral_limit,
-                              self.velocity_cutoff_hz)
+        return FeedbackConfig(self.feedback, self.kq, self.kq_i, self.kp, self.kv, self.kp_vel, self.ki,
+                              self.integral_limit, self.velocity_cutoff_hz, self.start_blend)
 
     def smoothing(self) -> Smoothing:
         return Smoothing(self.smooth_window, self.smooth_order)
@@ -118,6 +128,8 @@ class LearnerConfig:
             raise ValueError(f"trial_duration must be in (0, {MAX_PHASE_S:g}] s, got {self.trial_duration}")
         if not 1.0 <= self.control_rate <= 5000.0:
             raise ValueError(f"control_rate must be in [1, 5000] Hz, got {self.control_rate}")
+        if not 0 <= self.limit_margin <= 0.5:
+            raise ValueError(f"limit_margin must be in [0, 0.5] rad, got {self.limit_margin}")
         if not 0 <= self.lag_ticks <= 50:
             raise ValueError(f"lag_ticks must be in 0..50, got {self.lag_ticks}")
         if self.resume and not self.checkpoint_dir:
@@ -187,7 +199,7 @@ class LearnerSession:
         config.validate()
         self.config = config
         self.log = log
-        self.dataset = Dataset(config.lag_ticks, config.smoothing())
+        self.dataset = Dataset(config.lag_ticks, config.smoothing(), config.limit_margin)
         self.maps: InverseMaps | None = None
         self.trials_done = 0
         self.outcomes: list[TrialOutcome] = []
@@ -304,7 +316,7 @@ class LearnerSession:
         Xb, _ = self.dataset.arrays(("babble",))
         if self.maps is None:
             self.maps = InverseMaps(self.config.maps(), self.config.seed)
-        self.maps.fit_scaler(Xb)
+        self.maps.fit_scaler(Xb, self.dataset.free_mask(Xb))
         epochs = None if not self.maps.trained else self.config.epochs_babble
         loss, secs = self.maps.fit(X, Y, self.dataset.weights(self.config.weighting_config()), epochs=epochs)
         self.log(f"babbling: {len(seg)} ticks, {n_new} pairs, data set {len(self.dataset)}, "
@@ -395,6 +407,7 @@ class LearnerSession:
         except (KeyError, TypeError, json.JSONDecodeError) as exc:
             raise ValueError(f"checkpoint {folder} is unreadable ({exc}); remove it or point checkpoint_dir "
                              f"elsewhere") from exc
+        dataset.limit_margin_rad = self.config.limit_margin
         if dataset.lag_ticks != self.config.lag_ticks or dataset.smoothing != self.config.smoothing():
             dataset.set_pairing(self.config.lag_ticks, self.config.smoothing())
         self.dataset, self.maps, self.outcomes = dataset, maps, outcomes

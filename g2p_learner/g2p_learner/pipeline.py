@@ -1,0 +1,166 @@
+"""The whole learning loop in one process, without ROS: plant + tension PI + learner session.
+
+Each control tick does what the lockstep node graph does: the plant's state at t_k goes to
+the learner, which answers with activations stamped t_k; the tension PI turns them into
+voltages with the tendon tensions of t_k; the plant applies them from t_k to t_k+1 (after its
+command delay). Training happens between phases with the robot idle (zero activation), as in
+the graph. It runs the physics about a hundred times faster than real time, which makes it
+the place to tune the learner; what is tuned here is then confirmed over the real graph.
+
+    python -m g2p_learner.pipeline --babble 300 --trials 15 --trial-duration 20
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from g2p_learner.session import BabbleOutcome, LearnerConfig, LearnerSession, TrialOutcome
+
+
+class InProcessRig:
+    """A simulated robot, its tension controllers and a learner, stepped together.
+
+    Args:
+        learner: the learner's settings.
+        plant_config: the plant's settings (``quad_sim_driver.plant.PlantConfig``); default plant if None.
+        task: the task to refine (an object with ``sample(t_s) -> (q, q', q'')`` and ``kind``);
+            the default trot if None.
+        rest_s: robot time the legs idle before each phase (as while the graph trains).
+        log: progress lines go here.
+    """
+
+    def __init__(self, learner: LearnerConfig, plant_config=None, task=None, rest_s: float = 1.0,
+                 log: Callable[[str], None] = print) -> None:
+        from quad_hw_bridge.tension_pi import TensionController, TensionPIConfig
+        from quad_sim_driver.plant import PlantConfig, QuadPlant
+        from trajectory_gen.tasks import make_task
+
+        self.dt_s = 1.0 / learner.control_rate
+        cfg = plant_config or PlantConfig()
+        cfg = dataclasses.replace(cfg, sample_period_s=self.dt_s)
+        self.plant = QuadPlant(cfg)
+        self.plant.reset()
+        self.tension = TensionController(TensionPIConfig(), watchdog_timeout_s=0.1, nominal_dt_s=self.dt_s)
+        self.session = LearnerSession(learner, log=log)
+        self.task = task or make_task("trot")
+        self.kind = getattr(self.task, "kind", "trot")
+        self.rest_s = rest_s
+        self.log = log
+        self.ticks = 0
+
+    def tick(self) -> tuple[np.ndarray, int]:
+        """One control tick of the whole loop; returns (activation, mode)."""
+        state = self.plant.read()
+        act, mode, _, _ = self.session.tick(state.time_s, state.position)
+        self.tension.set_tension(state.tension)
+        self.tension.set_activation(act, state.time_s)
+        self.plant.write(self.tension.command(state.time_s))
+        self.plant.step(self.dt_s)
+        self.ticks += 1
+        return act, mode
+
+    def idle(self, duration_s: float) -> None:
+        for _ in range(round(duration_s / self.dt_s)):
+            self.tick()
+
+    def _run_phase(self, phase) -> None:
+        self.idle(self.rest_s)
+        while not phase.done.is_set():
+            self.tick()
+
+    def babble(self, duration_s: float, seed: int = 0) -> BabbleOutcome:
+        phase = self.session.begin_babble(duration_s, seed)
+        self._run_phase(phase)
+        return self.session.finish_babble(phase)
+
+    def refine(self, trials: int, duration_s: float | None = None) -> list[TrialOutcome]:
+        duration_s = duration_s or self.session.config.trial_duration
+        out = []
+        for k in range(trials):
+            phase = self.session.begin_trial(duration_s, self.task.sample, self.kind)
+            self._run_phase(phase)
+            o = self.session.finish_trial(phase)
+            self.log(f"trial {k + 1}/{trials} (#{o.trial}): rmse {np.degrees(o.rmse_mean):.3f} deg "
+                     f"(max joint {np.degrees(max(o.rmse)):.3f}), data {o.dataset_size}, "
+                     f"loss {o.train_loss:.5f}, training {o.train_seconds:.2f} s")
+            out.append(o)
+        return out
+
+
+def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--babble", type=float, default=300.0, help="babbling duration (s of robot time)")
+    p.add_argument("--trials", type=int, default=15)
+    p.add_argument("--trial-duration", type=float, default=20.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="learner setting, e.g. --set feedback=false --set hidden=64")
+    p.add_argument("--plant", action="append", default=[], metavar="NAME=VALUE",
+                   help="plant setting, e.g. --plant mass_scale=1.5 --plant command_delay_s=0.02")
+    p.add_argument("--task", default="trot", help="trot or orbit")
+    p.add_argument("--task-set", action="append", default=[], metavar="NAME=VALUE",
+                   help="task parameter, e.g. --task-set amplitude=0.5,0.6 --task-set features=...")
+    p.add_argument("--json", default="", help="write the results to this file")
+    return p.parse_args(argv)
+
+
+def _coerce(template, text: str):
+    if isinstance(template, bool):
+        if text.lower() not in ("true", "false", "1", "0"):
+            raise ValueError(f"expected true or false, got {text!r}")
+        return text.lower() in ("true", "1")
+    if isinstance(template, tuple):
+        parts = [float(v) for v in text.split(",")]
+        return tuple(parts * len(template) if len(parts) == 1 else parts)
+    return type(template)(text)
+
+
+def _apply(obj, pairs: list[str]):
+    changes = {}
+    for pair in pairs:
+        name, _, value = pair.partition("=")
+        if not hasattr(obj, name):
+            raise SystemExit(f"unknown setting {name!r}")
+        changes[name] = _coerce(getattr(obj, name), value)
+    return dataclasses.replace(obj, **changes)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run a babble + refine curriculum in-process and print one line per trial."""
+    from quad_sim_driver.plant import PlantConfig
+    from trajectory_gen.tasks import make_task
+
+    args = _parse(argv)
+    learner = _apply(LearnerConfig(seed=args.seed), args.set)
+    plant = _apply(PlantConfig(seed=args.seed), args.plant)
+    task_kwargs = {}
+    for pair in args.task_set:
+        name, _, value = pair.partition("=")
+        vals = [float(v) for v in value.split(",")]
+        task_kwargs[name] = vals if len(vals) > 1 else vals[0]
+    task = make_task(args.task, **task_kwargs)
+    t0 = time.perf_counter()
+    rig = InProcessRig(learner, plant, task)
+    b = rig.babble(args.babble, args.seed)
+    results = rig.refine(args.trials, args.trial_duration)
+    wall = time.perf_counter() - t0
+    rm = [np.degrees(o.rmse_mean) for o in results]
+    last5 = float(np.median(rm[-5:])) if len(rm) >= 5 else float("nan")
+    print(f"summary: first {rm[0]:.3f} deg, last {rm[-1]:.3f} deg, median of last 5 {last5:.3f} deg, "
+          f"babble loss {b.train_loss:.5f}, wall {wall:.1f} s, sim {rig.plant.time_s:.0f} s")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"learner": dataclasses.asdict(learner), "plant": dataclasses.asdict(plant),
+                       "rmse_deg": rm, "babble_loss": b.train_loss,
+                       "train_s": [o.train_seconds for o in results], "wall_s": wall}, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
