@@ -1,0 +1,344 @@
+"""``recorder``: records topics to a rosbag2 bag (MCAP) that rosbag2, rosbags and Foxglove read.
+
+    ros2 run g2p_learner recorder --ros-args -p output:=runs/bag1 [-p topics:="[/a, /b]"] [-p all_topics:=true]
+
+Like ``ros2 bag record``: it polls the graph every ``discovery_period`` s and subscribes to
+each selected topic once a publisher of it is seen, with that publisher's reliability and
+durability (a latched topic is received as latched) and a deep history (``queue_depth``).
+Messages are taken as serialized bytes (``raw=True``: no deserialization) and handed to a
+:class:`g2p_learner.bag_writer.BagWriter`, whose own thread writes the chunks, so a callback
+never waits for the disk. A callback drains every subscription that has messages waiting,
+so one executor wake-up takes a whole control tick's messages.
+
+Times, as rosbag2 (Jazzy) stamps them: log time = receive time, publish time = the
+publisher's send time (DDS source timestamp). The receive time is the middleware's receive
+time stamp (system clock) normally, and the node clock (sim time from ``/clock``) when the
+node runs with ``use_sim_time`` (``ros2 bag record --use-sim-time``). Under sim time,
+messages that arrive before the first ``/clock`` are held and stamped with the first sim time
+seen, so that a bag's times never jump from 0.
+
+Drops are counted three ways and reported at close, in the periodic status line and in
+``metadata.yaml`` ``custom_data``: messages the writer queue refused (``max_queue``, disk too
+slow), messages DDS reported lost (message-lost event), and gaps in the publication sequence
+numbers of topics with a single publisher.
+
+SIGINT or SIGTERM closes the bag (summary, footer, final metadata). After ``kill -9`` the
+file holds every chunk closed so far (``flush_period`` bounds the loss) and
+``metadata.yaml`` the counts of the last rewrite; :mod:`g2p_learner.bag_reader` reads it.
+"""
+from __future__ import annotations
+
+import re
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from g2p_common.node_main import run_node
+from g2p_common.params import ParamBinder
+from g2p_learner import bag_format, msg_defs
+from g2p_learner.bag_writer import COMPRESSIONS, BagWriteError, BagWriter, WriterConfig
+
+CONTRACT_TOPICS = (
+    "/quad/joint_states", "/quad/tendon_state", "/quad/activation", "/quad/motor_command",
+    "/trajectory/cycle", "/g2p/desired", "/g2p/trial_result", "/clock",
+)
+DEFAULT_TOPICS = (*CONTRACT_TOPICS, "/parameter_events")
+"""The contract's topics, plus /parameter_events (run-time plant changes, for the report)."""
+
+
+@dataclass(frozen=True)
+class RecorderConfig:
+    """Parameters of the recorder (all fixed at start)."""
+
+    output: str = field(default="", metadata={"doc": "bag folder to create (must not exist); empty: "
+                                              "rosbag2_YYYY_MM_DD-HH_MM_SS in the working directory"})
+    topics: tuple[str, ...] = field(default=DEFAULT_TOPICS, metadata={"doc": "topics to record"})
+    all_topics: bool = field(default=False, metadata={"doc": "record every topic of the graph"})
+    regex: str = field(default="", metadata={"doc": "also record topics whose name matches this regex"})
+    exclude_regex: str = field(default="", metadata={"doc": "never record topics whose name matches this"})
+    storage: str = field(default="mcap", metadata={"doc": "storage format (only mcap)"})
+    compression: str = field(default="zstd", metadata={"doc": "MCAP chunk compression: zstd, lz4 or none"})
+    chunk_size: int = field(default=786_432, metadata={"doc": "bytes of messages per chunk"})
+    flush_period: float = field(default=1.0, metadata={"doc": "s (wall) after which a chunk is written "
+                                                       "however small; bounds what kill -9 loses"})
+    queue_depth: int = field(default=1000, metadata={"doc": "history depth of each subscription"})
+    max_queue: int = field(default=100_000, metadata={"doc": "messages waiting for the disk before drops"})
+    discovery_period: float = field(default=0.1, metadata={"doc": "s between polls of the graph for topics"})
+    status_period: float = field(default=10.0, metadata={"doc": "s between status lines in the log (0: none)"})
+
+
+def validate_recorder_config(cfg: RecorderConfig) -> None:
+    """Raises ValueError with the reason for a bad setting."""
+    if cfg.storage != "mcap":
+        raise ValueError(f"storage {cfg.storage!r} is not supported here: only mcap")
+    if cfg.compression not in COMPRESSIONS:
+        raise ValueError(f"compression must be one of {', '.join(COMPRESSIONS)}, got {cfg.compression!r}")
+    if not (cfg.topics or cfg.all_topics or cfg.regex):
+        raise ValueError("nothing to record: give topics, all_topics:=true or a regex")
+    for name in ("regex", "exclude_regex"):
+        try:
+            re.compile(getattr(cfg, name))
+        except re.error as exc:
+            raise ValueError(f"{name} {getattr(cfg, name)!r} is not a valid regular expression: {exc}") from None
+    for t in cfg.topics:
+        if not t.startswith("/") or " " in t:
+            raise ValueError(f"topic {t!r} must be an absolute topic name such as /quad/joint_states")
+    if not 1 <= cfg.queue_depth <= 100_000:
+        raise ValueError(f"queue_depth must be in [1, 100000], got {cfg.queue_depth}")
+    if not 0.01 <= cfg.discovery_period <= 10:
+        raise ValueError(f"discovery_period must be in [0.01, 10] s, got {cfg.discovery_period}")
+    if cfg.status_period < 0:
+        raise ValueError(f"status_period must be >= 0 s, got {cfg.status_period}")
+    writer_config(cfg).check()
+
+
+def writer_config(cfg: RecorderConfig) -> WriterConfig:
+    return WriterConfig(chunk_size_bytes=cfg.chunk_size, flush_period_s=cfg.flush_period,
+                        compression=cfg.compression, max_queue=cfg.max_queue)
+
+
+def default_output(now: float | None = None) -> str:
+    """rosbag2's default bag name, ``rosbag2_YYYY_MM_DD-HH_MM_SS``."""
+    return time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S", time.localtime(now))
+
+
+def offered_qos(profile: QoSProfile) -> dict[str, Any]:
+    """A publisher's QoS profile (as the graph reports it) as rosbag2 metadata."""
+    return bag_format.qos_dict(
+        history=int(profile.history), depth=int(profile.depth), reliability=int(profile.reliability),
+        durability=int(profile.durability), deadline_ns=profile.deadline.nanoseconds,
+        lifespan_ns=profile.lifespan.nanoseconds, liveliness=int(profile.liveliness),
+        liveliness_lease_ns=profile.liveliness_lease_duration.nanoseconds,
+        avoid_ros_namespace_conventions=profile.avoid_ros_namespace_conventions)
+
+
+@dataclass
+class _Topic:
+    """A recorded topic: its subscription and its loss counters."""
+
+    name: str
+    cls: Any
+    sub: Any = None
+    single_publisher: bool = True
+    last_seq: int = 0
+    seq_gaps: int = 0
+    dds_lost: int = 0
+    received: int = 0
+
+
+class RecorderNode(Node):
+    """Subscribe to the selected topics as they appear and write them to a bag.
+
+    Args:
+        parameter_overrides: parameters given in code (``ros2 bag record`` uses this).
+
+    Raises:
+        ValueError: on bad parameters or an output folder that exists (nothing is touched).
+    """
+
+    def __init__(self, parameter_overrides: list[Parameter] | None = None) -> None:
+        super().__init__("recorder", parameter_overrides=parameter_overrides or [])
+        self._params = ParamBinder(self, RecorderConfig(), validate_recorder_config)
+        cfg = self.config = self._params.config
+        self._sim_time = bool(self.get_parameter("use_sim_time").value)
+        self._regex = re.compile(cfg.regex) if cfg.regex else None
+        self._exclude = re.compile(cfg.exclude_regex) if cfg.exclude_regex else None
+        output = Path(cfg.output or default_output()).expanduser()
+        try:
+            self.writer = BagWriter(output, writer_config(cfg), custom_data={
+                "g2p_recorder_time": "sim" if self._sim_time else "receive"})
+        except BagWriteError as exc:
+            raise ValueError(str(exc)) from None
+        self._topics: dict[str, _Topic] = {}
+        self._refused: set[str] = set()     # topics not recorded, already warned about
+        self._pending: list[tuple[str, bytes, int]] = []  # received before the first /clock
+        self._clock = self.get_clock()
+        self._closed = False
+        self._start_wall = time.monotonic()
+        self._last_status = (self._start_wall, 0)
+        self._status_timer = None
+        self._discovery = self.create_timer(cfg.discovery_period, self._discover)
+        if cfg.status_period > 0:
+            self._status_timer = self.create_timer(cfg.status_period, self._log_status)
+        what = "all topics" if cfg.all_topics else ", ".join(cfg.topics) + (f" + /{cfg.regex}/" if cfg.regex else "")
+        self.get_logger().info(f"recording {what} to {output} ({'sim' if self._sim_time else 'receive'} time)")
+
+    # ------------------------------------------------------------------ discovery
+    def _wanted(self, name: str) -> bool:
+        cfg = self.config
+        if self._exclude is not None and self._exclude.search(name):
+            return False
+        return cfg.all_topics or name in cfg.topics or bool(self._regex and self._regex.search(name))
+
+    def _discover(self) -> None:
+        if self._closed:
+            return
+        for name, types in self.get_topic_names_and_types():
+            known = self._topics.get(name)
+            if known is not None:
+                known.single_publisher = self.count_publishers(name) == 1
+                continue
+            if name in self._refused or not self._wanted(name):
+                continue
+            if len(types) != 1:
+                self._refuse(name, f"it has several types ({', '.join(types)}); record it with one type only")
+                continue
+            publishers = self.get_publishers_info_by_topic(name)
+            if not publishers:
+                continue  # only subscribers so far: wait for a publisher (for its QoS)
+            self._subscribe(name, types[0], publishers)
+
+    def _refuse(self, name: str, why: str) -> None:
+        self._refused.add(name)
+        self.get_logger().warning(f"not recording {name}: {why}")
+
+    def _subscribe(self, name: str, type_name: str, publishers: list) -> None:
+        try:
+            cls = msg_defs.import_message_type(type_name)
+            definition = msg_defs.message_definition(type_name)
+        except msg_defs.UnknownTypeError as exc:
+            self._refuse(name, f"unknown message type: {exc}")
+            return
+        profiles = [p.qos_profile for p in publishers]
+        reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in profiles)
+        latched = all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in profiles)
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.config.queue_depth,
+                         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+        hashes = {str(p.topic_type_hash) for p in publishers} - {"INVALID"}
+        type_hash = hashes.pop() if len(hashes) == 1 else ""
+        self.writer.add_topic(name, type_name, [offered_qos(p) for p in profiles], type_hash=type_hash,
+                              definition=definition)
+        topic = _Topic(name=name, cls=cls, single_publisher=len(publishers) == 1)
+
+        def on_message(data: bytes, info: dict) -> None:
+            self._record(topic, data, info)
+            self._drain()
+
+        def on_lost(status: Any) -> None:
+            topic.dds_lost += int(status.total_count_change)
+
+        events = SubscriptionEventCallbacks(message_lost=on_lost)
+        try:
+            topic.sub = self.create_subscription(cls, name, on_message, qos, raw=True, event_callbacks=events)
+        except Exception:  # a middleware without the message-lost event: record without it
+            topic.sub = self.create_subscription(cls, name, on_message, qos, raw=True)
+        self._topics[name] = topic
+        self.get_logger().info(f"subscribed to {name} [{type_name}] "
+                               f"({'reliable' if reliable else 'best effort'}{', latched' if latched else ''})")
+
+    # ------------------------------------------------------------------ messages
+    def _record(self, topic: _Topic, data: bytes, info: dict) -> None:
+        topic.received += 1
+        seq = info.get("publication_sequence_number", 0)
+        if seq:
+            if topic.single_publisher and topic.last_seq and seq > topic.last_seq + 1:
+                topic.seq_gaps += seq - topic.last_seq - 1
+            topic.last_seq = seq
+        publish_ns = info.get("source_timestamp", 0)
+        if self._sim_time:
+            log_ns = self._clock.now().nanoseconds
+            if log_ns == 0:
+                self._pending.append((topic.name, data, publish_ns))
+                return
+            if self._pending:
+                self._flush_pending(log_ns)
+        else:
+            log_ns = info.get("received_timestamp", 0) or time.time_ns()
+        self.writer.write(topic.name, data, log_ns, publish_ns)
+
+    def _flush_pending(self, log_ns: int) -> None:
+        for name, data, publish_ns in self._pending:
+            self.writer.write(name, data, log_ns, publish_ns)
+        self._pending.clear()
+
+    def _drain(self) -> None:
+        """Take every message already waiting on any subscription (one wake-up, many messages)."""
+        for topic in self._topics.values():
+            sub = topic.sub
+            if sub is None:
+                continue
+            while True:
+                with sub.handle:
+                    got = sub.handle.take_message(topic.cls, True)
+                if got is None:
+                    break
+                self._record(topic, got[0], got[1])
+
+    # ------------------------------------------------------------------ reporting
+    def counters(self) -> dict[str, int]:
+        """Messages received, written, and lost by cause, over all topics."""
+        return {
+            "received": sum(t.received for t in self._topics.values()),
+            "written": self.writer.written,
+            "queue_dropped": self.writer.dropped,
+            "dds_lost": sum(t.dds_lost for t in self._topics.values()),
+            "sequence_gaps": sum(t.seq_gaps for t in self._topics.values()),
+        }
+
+    def _log_status(self) -> None:
+        c = self.counters()
+        now = time.monotonic()
+        t0, n0 = self._last_status
+        rate = (c["received"] - n0) / max(now - t0, 1e-9)
+        self._last_status = (now, c["received"])
+        self._publish_counters(c)
+        lost = c["queue_dropped"] + c["dds_lost"] + c["sequence_gaps"]
+        line = (f"{c['received']} messages on {len(self._topics)} topics ({rate:.0f}/s), {c['written']} in the file, "
+                f"{lost} lost")
+        if lost:
+            self.get_logger().warning(line + f" (queue {c['queue_dropped']}, DDS {c['dds_lost']}, "
+                                      f"sequence gaps {c['sequence_gaps']})")
+        else:
+            self.get_logger().info(line)
+
+    def _publish_counters(self, c: dict[str, int]) -> None:
+        for key in ("queue_dropped", "dds_lost", "sequence_gaps"):
+            self.writer.set_custom_data(f"g2p_recorder_{key}", str(c[key]))
+
+    def close(self) -> None:
+        """Take what is waiting, write it, close the bag; log what was recorded and lost."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._drain()
+        except Exception as exc:  # the context may be shut down already (signal): nothing more to take
+            self.get_logger().debug(f"final drain skipped: {exc}")
+        if self._pending:
+            self._flush_pending(0)
+        c = self.counters()
+        self._publish_counters(c)
+        summary = self.writer.close()
+        never = [t for t in self.config.topics if t not in self._topics and t not in self._refused]
+        lost = c["queue_dropped"] + c["dds_lost"] + c["sequence_gaps"]
+        text = (f"bag {summary.folder} closed: {summary.message_count} messages on {len(summary.per_topic)} topics, "
+                f"{summary.bytes / 1e6:.2f} MB, {summary.chunks} chunks; lost {lost} (queue {c['queue_dropped']}, "
+                f"DDS {c['dds_lost']}, sequence gaps {c['sequence_gaps']})")
+        if never and not self.config.all_topics:
+            text += f"; never published: {', '.join(never)}"
+        if summary.error:
+            text += f"; WRITE ERROR: {summary.error}"
+        if self.context.ok():
+            log = self.get_logger()
+            (log.error if summary.error else log.warning if lost else log.info)(text)
+        else:
+            # Shut down by a signal: rosout is gone, say it on stderr.
+            print(f"[{'ERROR' if summary.error else 'WARN' if lost else 'INFO'}] [recorder]: {text}",
+                  file=sys.stderr, flush=True)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(RecorderNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
+
