@@ -15,12 +15,14 @@ Geometry, per leg (the four legs are planar, in the sagittal x-z plane, beside t
   towards the middle of the body). All joints share one sign convention: positive = flexion.
   Hip flexion swings the thigh towards the body's middle; knee flexion swings the shank the
   other way (outward), so the knee folds towards the middle.
-- Each tendon is a nylon cable from a motor spool on the chassis down to a leg segment,
-  wrapping over a cylinder at the hip (on the chassis) and, for the two-joint tendons, one at
-  the knee (on the thigh). m0 runs on the outward side of both joints (hip extension, knee
-  flexion), m1 on the inward side of the hip to the thigh (hip flexion only), m2 on the
-  outward side of the hip and the inward side of the knee (extension of both). Moment arms
-  come from this geometry and change with the angles where a cable leaves its cylinder.
+- Each tendon is a nylon cable from a motor spool on the chassis, through an eyelet on the
+  chassis above the hip, down to a leg segment, wrapping over a cylinder at the hip (on the
+  chassis) and, for the two-joint tendons, one at the knee (on the thigh). m0 runs on the
+  outward side of both joints (hip extension, knee flexion), m1 on the inward side of the
+  hip to the thigh (hip flexion only), m2 on the outward side of the hip and the inward side
+  of the knee (extension of both). Moment arms come from this geometry and change with the
+  angles where a cable leaves its cylinder. The eyelet keeps the spool's pull 1:1 with the
+  cable whatever the pose.
 - Each motor is a spool body on a vertical slide joint in the chassis: the slide position is
   the cable reeled in (m), its armature the rotor and spool inertia reflected to the cable,
   its friction the motor's brushes and bearings. The motor force (N) acts on the slide. The
@@ -80,7 +82,8 @@ class QuadDimensions:
     cable_solref: tuple[float, float] = (0.02, 0.7)
     cable_friction_n: float = 0.15
     # Motor + spool (Faulhaber 2342 S 024 CR class, direct drive on a 5 mm spool).
-    spool_height_m: float = 0.07
+    spool_height_m: float = 0.11
+    eyelet_height_m: float = 0.03  # cable guide on the chassis above each hip wrap
     spool_radius_m: float = 0.005
     rotor_inertia_kgm2: float = 5.7e-7
     spool_inertia_kgm2: float = 0.3e-7
@@ -143,7 +146,8 @@ def _leg_xml(leg: str, dim: QuadDimensions, cable: dict[str, tuple[float, float,
                frictionloss="{dim.motor_friction_nm / dim.spool_radius_m:.6g}"/>
         <geom class="spool" size="0.006 0.004" fromto="0 -0.004 0 0 0.004 0"/>
         <site name="{leg}_{m}_spool" size="0.002"/>
-      </body>""")
+      </body>
+      <site name="{leg}_{m}_eyelet" pos="{_fmt(sx, hy + dy[m], dim.eyelet_height_m)}" size="0.0015"/>""")
     bodies = "".join(spools) + f"""
       <geom class="wrap" name="{leg}_hip_wrap" size="{rh}" fromto="{_fmt(hx, hy - half_w, 0, hx, hy + half_w, 0)}"/>
       <site name="{leg}_hip_out" pos="{_fmt(hx + outward * 2 * rh, hy, 0)}" size="0.001"/>
@@ -174,7 +178,8 @@ def _leg_xml(leg: str, dim: QuadDimensions, cable: dict[str, tuple[float, float,
     for m in TENDONS_PER_LEG:
         _, _, length = cable[f"{leg}_{m}"]
         hip_site = f"{leg}_hip_out" if hip_side[m] == outward else f"{leg}_hip_in"
-        path = [f'<site site="{leg}_{m}_spool"/>', f'<geom geom="{leg}_hip_wrap" sidesite="{hip_site}"/>']
+        path = [f'<site site="{leg}_{m}_spool"/>', f'<site site="{leg}_{m}_eyelet"/>',
+                f'<geom geom="{leg}_hip_wrap" sidesite="{hip_site}"/>']
         if m in knee_side:
             path.append(f'<site site="{leg}_{m}_via"/>')
             knee_site = f"{leg}_knee_out" if knee_side[m] == outward else f"{leg}_knee_in"
@@ -247,7 +252,7 @@ def _document(dim: QuadDimensions, cable: dict[str, tuple[float, float, float]])
   <worldbody>
     <light pos="0.4 -0.6 1.2" dir="-0.3 0.5 -1" diffuse="0.8 0.8 0.8"/>
     <geom name="floor" type="plane" size="1 1 0.01" material="grid"/>
-    <camera name="side" pos="0.0 -0.62 0.3" xyaxes="1 0 0 0 0.1 1"/>
+    <camera name="side" pos="0.0 -0.78 0.36" xyaxes="1 0 0 0 0.1 1"/>
     <camera name="three_quarter" pos="0.55 -0.55 0.55" xyaxes="0.707 0.707 0 -0.3 0.3 0.906"/>
     <body name="chassis" pos="0 0 {dim.chassis_height_m}">
       <geom name="chassis" type="box" size="{_fmt(cx, cy, cz)}" rgba="0.55 0.55 0.6 1"/>

@@ -39,40 +39,43 @@
   <worldbody>
     <light pos="0.4 -0.6 1.2" dir="-0.3 0.5 -1" diffuse="0.8 0.8 0.8"/>
     <geom name="floor" type="plane" size="1 1 0.01" material="grid"/>
-    <camera name="side" pos="0.0 -0.62 0.3" xyaxes="1 0 0 0 0.1 1"/>
+    <camera name="side" pos="0.0 -0.78 0.36" xyaxes="1 0 0 0 0.1 1"/>
     <camera name="three_quarter" pos="0.55 -0.55 0.55" xyaxes="0.707 0.707 0 -0.3 0.3 0.906"/>
     <body name="chassis" pos="0 0 0.35">
       <geom name="chassis" type="box" size="0.12 0.05 0.02" rgba="0.55 0.55 0.6 1"/>
       <geom name="stand" type="cylinder" size="0.01" fromto="0 0 -0.35 0 0 -0.02"
             rgba="0.4 0.4 0.4 1"/>
 
-      <body name="fl_m0_spool" pos="0.102 0.068 0.07" gravcomp="1">
+      <body name="fl_m0_spool" pos="0.102 0.068 0.11" gravcomp="1">
         <inertial pos="0 0 0" mass="0.002" diaginertia="1e-7 1e-7 1e-7"/>
-        <joint name="fl_m0_spool" type="slide" axis="0 0 1" range="-0.0499602 0.0499602"
+        <joint name="fl_m0_spool" type="slide" axis="0 0 1" range="-0.0484561 0.0484561"
                armature="0.024"
                damping="0.06"
                frictionloss="0.12"/>
         <geom class="spool" size="0.006 0.004" fromto="0 -0.004 0 0 0.004 0"/>
         <site name="fl_m0_spool" size="0.002"/>
       </body>
-      <body name="fl_m1_spool" pos="0.078 0.075 0.07" gravcomp="1">
+      <site name="fl_m0_eyelet" pos="0.102 0.068 0.03" size="0.0015"/>
+      <body name="fl_m1_spool" pos="0.078 0.075 0.11" gravcomp="1">
         <inertial pos="0 0 0" mass="0.002" diaginertia="1e-7 1e-7 1e-7"/>
-        <joint name="fl_m1_spool" type="slide" axis="0 0 1" range="-0.0268738 0.0268738"
+        <joint name="fl_m1_spool" type="slide" axis="0 0 1" range="-0.0256364 0.0256364"
                armature="0.024"
                damping="0.06"
                frictionloss="0.12"/>
         <geom class="spool" size="0.006 0.004" fromto="0 -0.004 0 0 0.004 0"/>
         <site name="fl_m1_spool" size="0.002"/>
       </body>
-      <body name="fl_m2_spool" pos="0.102 0.082 0.07" gravcomp="1">
+      <site name="fl_m1_eyelet" pos="0.078 0.075 0.03" size="0.0015"/>
+      <body name="fl_m2_spool" pos="0.102 0.082 0.11" gravcomp="1">
         <inertial pos="0 0 0" mass="0.002" diaginertia="1e-7 1e-7 1e-7"/>
-        <joint name="fl_m2_spool" type="slide" axis="0 0 1" range="-0.0365908 0.0365908"
+        <joint name="fl_m2_spool" type="slide" axis="0 0 1" range="-0.0350867 0.0350867"
                armature="0.024"
                damping="0.06"
                frictionloss="0.12"/>
         <geom class="spool" size="0.006 0.004" fromto="0 -0.004 0 0 0.004 0"/>
         <site name="fl_m2_spool" size="0.002"/>
       </body>
+      <site name="fl_m2_eyelet" pos="0.102 0.082 0.03" size="0.0015"/>
       <geom class="wrap" name="fl_hip_wrap" size="0.012" fromto="0.09 0.0605 0 0.09 0.0895 0"/>
       <site name="fl_hip_out" pos="0.114 0.075 0" size="0.001"/>
       <site name="fl_hip_in" pos="0.066 0.075 0" size="0.001"/>
@@ -97,33 +100,36 @@
           <site name="fl_m2_attach" pos="-0.011 0.007 -0.03"/>
         </body>
       </body>
-      <body name="fr_m0_spool" pos="0.102 -0.068 0.07" gravcomp="1">
+      <body name="fr_m0_spool" pos="0.102 -0.068 0.11" gravcomp="1">
         <inertial pos="0 0 0" mass="0.002" diaginertia="1e-7 1e-7 1e-7"/>
-        <joint name="fr_m0_spool" type="slide" axis="0 0 1" range="-0.0499602 0.0499602"
+        <joint name="fr_m0_spool" type="slide" axis="0 0 1" range="-0.0484561 0.0484561"
                armature="0.024"
                damping="0.06"
                frictionloss="0.12"/>
         <geom class="spool" size="0.006 0.004" fromto="0 -0.004 0 0 0.004 0"/>
         <site name="fr_m0_spool" size="0.002"/>
       </body>
-      <body name="fr_m1_spool" pos="0.078 -0.075 0.07" gravcomp="1">
+      <site name="fr_m0_eyelet" pos="0.102 -0.068 0.03" size="0.0015"/>
+      <body name="fr_m1_spool" pos="0.078 -0.075 0.11" gravcomp="1">
         <inertial pos="0 0 0" mass="0.002" diaginertia="1e-7 1e-7 1e-7"/>
-        <joint name="fr_m1_spool" type="slide" axis="0 0 1" range="-0.0268738 0.0268738"
+        <joint name="fr_m1_spool" type="slide" axis="0 0 1" range="-0.0256364 0.0256364"
                armature="0.024"
                damping="0.06"
                frictionloss="0.12"/>
         <geom class="spool" size="0.006 0.004" fromto="0 -0.004 0 0 0.004 0"/>
         <site name="fr_m1_spool" size="0.002"/>
       </body>
-      <body name="fr_m2_spool" pos="0.102 -0.082 0.07" gravcomp="1">
+      <site name="fr_m1_eyelet" pos="0.078 -0.075 0.03" size="0.0015"/>
+      <body name="fr_m2_spool" pos="0.102 -0.082 0.11" gravcomp="1">
         <inertial pos="0 0 0" mass="0.002" diaginertia="1e-7 1e-7 1e-7"/>
-        <joint name="fr_m2_spool" type="slide" axis="0 0 1" range="-0.0365908 0.0365908"
+        <joint name="fr_m2_spool" type="slide" axis="0 0 1" range="-0.0350867 0.0350867"
                armature="0.024"
                damping="0.06"
                frictionloss="0.12"/>
         <geom class="spool" size="0.006 0.004" fromto="0 -0.004 0 0 0.004 0"/>
         <site name="fr_m2_spool" size="0.002"/>
       </body>
+      <site name="fr_m2_eyelet" pos="0.102 -0.082 0.03" size="0.0015"/>
       <geom class="wrap" name="fr_hip_wrap" size="0.012" fromto="0.09 -0.0895 0 0.09 -0.0605 0"/>
       <site name="fr_hip_out" pos="0.114 -0.075 0" size="0.001"/>
       <site name="fr_hip_in" pos="0.066 -0.075 0" size="0.001"/>
@@ -148,33 +154,36 @@
           <site name="fr_m2_attach" pos="-0.011 -0.007 -0.03"/>
         </body>
       </body>
-      <body name="hl_m0_spool" pos="-0.102 0.068 0.07" gravcomp="1">
+      <body name="hl_m0_spool" pos="-0.102 0.068 0.11" gravcomp="1">
         <inertial pos="0 0 0" mass="0.002" diaginertia="1e-7 1e-7 1e-7"/>
-        <joint name="hl_m0_spool" type="slide" axis="0 0 1" range="-0.0499602 0.0499602"
+        <joint name="hl_m0_spool" type="slide" axis="0 0 1" range="-0.0484561 0.0484561"
                armature="0.024"
                damping="0.06"
                frictionloss="0.12"/>
         <geom class="spool" size="0.006 0.004" fromto="0 -0.004 0 0 0.004 0"/>
         <site name="hl_m0_spool" size="0.002"/>
       </body>
-      <body name="hl_m1_spool" pos="-0.078 0.075 0.07" gravcomp="1">
+      <site name="hl_m0_eyelet" pos="-0.102 0.068 0.03" size="0.0015"/>
+      <body name="hl_m1_spool" pos="-0.078 0.075 0.11" gravcomp="1">
         <inertial pos="0 0 0" mass="0.002" diaginertia="1e-7 1e-7 1e-7"/>
-        <joint name="hl_m1_spool" type="slide" axis="0 0 1" range="-0.0268738 0.0268738"
+        <joint name="hl_m1_spool" type="slide" axis="0 0 1" range="-0.0256364 0.0256364"
                armature="0.024"
                damping="0.06"
                frictionloss="0.12"/>
         <geom class="spool" size="0.006 0.004" fromto="0 -0.004 0 0 0.004 0"/>
         <site name="hl_m1_spool" size="0.002"/>
       </body>
-      <body name="hl_m2_spool" pos="-0.102 0.082 0.07" gravcomp="1">
+      <site name="hl_m1_eyelet" pos="-0.078 0.075 0.03" size="0.0015"/>
+      <body name="hl_m2_spool" pos="-0.102 0.082 0.11" gravcomp="1">
         <inertial pos="0 0 0" mass="0.002" diaginertia="1e-7 1e-7 1e-7"/>
-        <joint name="hl_m2_spool" type="slide" axis="0 0 1" range="-0.0365908 0.0365908"
+        <joint name="hl_m2_spool" type="slide" axis="0 0 1" range="-0.0350867 0.0350867"
                armature="0.024"
                damping="0.06"
                frictionloss="0.12"/>
         <geom class="spool" size="0.006 0.004" fromto="0 -0.004 0 0 0.004 0"/>
         <site name="hl_m2_spool" size="0.002"/>
       </body>
+      <site name="hl_m2_eyelet" pos="-0.102 0.082 0.03" size="0.0015"/>
       <geom class="wrap" name="hl_hip_wrap" size="0.012" fromto="-0.09 0.0605 0 -0.09 0.0895 0"/>
       <site name="hl_hip_out" pos="-0.114 0.075 0" size="0.001"/>
       <site name="hl_hip_in" pos="-0.066 0.075 0" size="0.001"/>
@@ -199,33 +208,36 @@
           <site name="hl_m2_attach" pos="0.011 0.007 -0.03"/>
         </body>
       </body>
-      <body name="hr_m0_spool" pos="-0.102 -0.068 0.07" gravcomp="1">
+      <body name="hr_m0_spool" pos="-0.102 -0.068 0.11" gravcomp="1">
         <inertial pos="0 0 0" mass="0.002" diaginertia="1e-7 1e-7 1e-7"/>
-        <joint name="hr_m0_spool" type="slide" axis="0 0 1" range="-0.0499602 0.0499602"
+        <joint name="hr_m0_spool" type="slide" axis="0 0 1" range="-0.0484561 0.0484561"
                armature="0.024"
                damping="0.06"
                frictionloss="0.12"/>
         <geom class="spool" size="0.006 0.004" fromto="0 -0.004 0 0 0.004 0"/>
         <site name="hr_m0_spool" size="0.002"/>
       </body>
-      <body name="hr_m1_spool" pos="-0.078 -0.075 0.07" gravcomp="1">
+      <site name="hr_m0_eyelet" pos="-0.102 -0.068 0.03" size="0.0015"/>
+      <body name="hr_m1_spool" pos="-0.078 -0.075 0.11" gravcomp="1">
         <inertial pos="0 0 0" mass="0.002" diaginertia="1e-7 1e-7 1e-7"/>
-        <joint name="hr_m1_spool" type="slide" axis="0 0 1" range="-0.0268738 0.0268738"
+        <joint name="hr_m1_spool" type="slide" axis="0 0 1" range="-0.0256364 0.0256364"
                armature="0.024"
                damping="0.06"
                frictionloss="0.12"/>
         <geom class="spool" size="0.006 0.004" fromto="0 -0.004 0 0 0.004 0"/>
         <site name="hr_m1_spool" size="0.002"/>
       </body>
-      <body name="hr_m2_spool" pos="-0.102 -0.082 0.07" gravcomp="1">
+      <site name="hr_m1_eyelet" pos="-0.078 -0.075 0.03" size="0.0015"/>
+      <body name="hr_m2_spool" pos="-0.102 -0.082 0.11" gravcomp="1">
         <inertial pos="0 0 0" mass="0.002" diaginertia="1e-7 1e-7 1e-7"/>
-        <joint name="hr_m2_spool" type="slide" axis="0 0 1" range="-0.0365908 0.0365908"
+        <joint name="hr_m2_spool" type="slide" axis="0 0 1" range="-0.0350867 0.0350867"
                armature="0.024"
                damping="0.06"
                frictionloss="0.12"/>
         <geom class="spool" size="0.006 0.004" fromto="0 -0.004 0 0 0.004 0"/>
         <site name="hr_m2_spool" size="0.002"/>
       </body>
+      <site name="hr_m2_eyelet" pos="-0.102 -0.082 0.03" size="0.0015"/>
       <geom class="wrap" name="hr_hip_wrap" size="0.012" fromto="-0.09 -0.0895 0 -0.09 -0.0605 0"/>
       <site name="hr_hip_out" pos="-0.114 -0.075 0" size="0.001"/>
       <site name="hr_hip_in" pos="-0.066 -0.075 0" size="0.001"/>
@@ -253,77 +265,89 @@
     </body>
   </worldbody>
   <tendon>
-    <spatial name="fl_m0" range="0 0.173377" rgba="0.75 0.1 0.1 1">
+    <spatial name="fl_m0" range="0 0.214881" rgba="0.75 0.1 0.1 1">
         <site site="fl_m0_spool"/>
+        <site site="fl_m0_eyelet"/>
         <geom geom="fl_hip_wrap" sidesite="fl_hip_out"/>
         <site site="fl_m0_via"/>
         <geom geom="fl_knee_wrap" sidesite="fl_knee_out"/>
         <site site="fl_m0_attach"/>
     </spatial>
-    <spatial name="fl_m1" range="0 0.10094" rgba="0.75 0.1 0.1 1">
+    <spatial name="fl_m1" range="0 0.142178" rgba="0.75 0.1 0.1 1">
         <site site="fl_m1_spool"/>
+        <site site="fl_m1_eyelet"/>
         <geom geom="fl_hip_wrap" sidesite="fl_hip_in"/>
         <site site="fl_m1_attach"/>
     </spatial>
-    <spatial name="fl_m2" range="0 0.207873" rgba="0.75 0.1 0.1 1">
+    <spatial name="fl_m2" range="0 0.249377" rgba="0.75 0.1 0.1 1">
         <site site="fl_m2_spool"/>
+        <site site="fl_m2_eyelet"/>
         <geom geom="fl_hip_wrap" sidesite="fl_hip_out"/>
         <site site="fl_m2_via"/>
         <geom geom="fl_knee_wrap" sidesite="fl_knee_in"/>
         <site site="fl_m2_attach"/>
     </spatial>
-    <spatial name="fr_m0" range="0 0.173377" rgba="0.75 0.1 0.1 1">
+    <spatial name="fr_m0" range="0 0.214881" rgba="0.75 0.1 0.1 1">
         <site site="fr_m0_spool"/>
+        <site site="fr_m0_eyelet"/>
         <geom geom="fr_hip_wrap" sidesite="fr_hip_out"/>
         <site site="fr_m0_via"/>
         <geom geom="fr_knee_wrap" sidesite="fr_knee_out"/>
         <site site="fr_m0_attach"/>
     </spatial>
-    <spatial name="fr_m1" range="0 0.10094" rgba="0.75 0.1 0.1 1">
+    <spatial name="fr_m1" range="0 0.142178" rgba="0.75 0.1 0.1 1">
         <site site="fr_m1_spool"/>
+        <site site="fr_m1_eyelet"/>
         <geom geom="fr_hip_wrap" sidesite="fr_hip_in"/>
         <site site="fr_m1_attach"/>
     </spatial>
-    <spatial name="fr_m2" range="0 0.207873" rgba="0.75 0.1 0.1 1">
+    <spatial name="fr_m2" range="0 0.249377" rgba="0.75 0.1 0.1 1">
         <site site="fr_m2_spool"/>
+        <site site="fr_m2_eyelet"/>
         <geom geom="fr_hip_wrap" sidesite="fr_hip_out"/>
         <site site="fr_m2_via"/>
         <geom geom="fr_knee_wrap" sidesite="fr_knee_in"/>
         <site site="fr_m2_attach"/>
     </spatial>
-    <spatial name="hl_m0" range="0 0.173377" rgba="0.75 0.1 0.1 1">
+    <spatial name="hl_m0" range="0 0.214881" rgba="0.75 0.1 0.1 1">
         <site site="hl_m0_spool"/>
+        <site site="hl_m0_eyelet"/>
         <geom geom="hl_hip_wrap" sidesite="hl_hip_out"/>
         <site site="hl_m0_via"/>
         <geom geom="hl_knee_wrap" sidesite="hl_knee_out"/>
         <site site="hl_m0_attach"/>
     </spatial>
-    <spatial name="hl_m1" range="0 0.10094" rgba="0.75 0.1 0.1 1">
+    <spatial name="hl_m1" range="0 0.142178" rgba="0.75 0.1 0.1 1">
         <site site="hl_m1_spool"/>
+        <site site="hl_m1_eyelet"/>
         <geom geom="hl_hip_wrap" sidesite="hl_hip_in"/>
         <site site="hl_m1_attach"/>
     </spatial>
-    <spatial name="hl_m2" range="0 0.207873" rgba="0.75 0.1 0.1 1">
+    <spatial name="hl_m2" range="0 0.249377" rgba="0.75 0.1 0.1 1">
         <site site="hl_m2_spool"/>
+        <site site="hl_m2_eyelet"/>
         <geom geom="hl_hip_wrap" sidesite="hl_hip_out"/>
         <site site="hl_m2_via"/>
         <geom geom="hl_knee_wrap" sidesite="hl_knee_in"/>
         <site site="hl_m2_attach"/>
     </spatial>
-    <spatial name="hr_m0" range="0 0.173377" rgba="0.75 0.1 0.1 1">
+    <spatial name="hr_m0" range="0 0.214881" rgba="0.75 0.1 0.1 1">
         <site site="hr_m0_spool"/>
+        <site site="hr_m0_eyelet"/>
         <geom geom="hr_hip_wrap" sidesite="hr_hip_out"/>
         <site site="hr_m0_via"/>
         <geom geom="hr_knee_wrap" sidesite="hr_knee_out"/>
         <site site="hr_m0_attach"/>
     </spatial>
-    <spatial name="hr_m1" range="0 0.10094" rgba="0.75 0.1 0.1 1">
+    <spatial name="hr_m1" range="0 0.142178" rgba="0.75 0.1 0.1 1">
         <site site="hr_m1_spool"/>
+        <site site="hr_m1_eyelet"/>
         <geom geom="hr_hip_wrap" sidesite="hr_hip_in"/>
         <site site="hr_m1_attach"/>
     </spatial>
-    <spatial name="hr_m2" range="0 0.207873" rgba="0.75 0.1 0.1 1">
+    <spatial name="hr_m2" range="0 0.249377" rgba="0.75 0.1 0.1 1">
         <site site="hr_m2_spool"/>
+        <site site="hr_m2_eyelet"/>
         <geom geom="hr_hip_wrap" sidesite="hr_hip_out"/>
         <site site="hr_m2_via"/>
         <geom geom="hr_knee_wrap" sidesite="hr_knee_in"/>
