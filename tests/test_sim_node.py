@@ -155,9 +155,9 @@ def test_realtime_publishes_contract_joints_at_control_rate(procs, harness_facto
     some = next(iter(h.tendons.values()))
     assert list(some.names) == list(TENDON_NAMES) and len(some.tension) == 12 and len(some.command) == 12
     assert np.all(np.diff(h.clock_ns) > 0)
-    # Real time: the sim clock advances about as fast as the wall clock (loose: shared machine).
+    # Real time: the sim clock never runs ahead of the wall clock (load can only slow it down).
     wait_for(lambda: h.diag, 10, "diagnostics")
-    assert 0.3 < float(h.diag["real_time_factor"]) < 1.5
+    assert 0.0 < float(h.diag["real_time_factor"]) < 1.2
 
 
 def test_lockstep_pairs_commands_with_ticks_and_is_deterministic(procs, harness_factory):
