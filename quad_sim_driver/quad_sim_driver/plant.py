@@ -227,10 +227,15 @@ class QuadPlant(RobotBackend):
             model.tendon_frictionloss[self._tendon_id] = self._tfriction0 * cfg.friction_scale
             model.actuator_gainprm[self._actuator_id, 0] = self._gain0 * np.asarray(cfg.motor_strength)
         # Derived constants (subtree masses, constraint weights) follow the new masses.
-        qpos, qvel, act, ctrl = (self.data.qpos.copy(), self.data.qvel.copy(), self.data.act.copy(),
-                                 self.data.ctrl.copy())
-        mujoco.mj_setConst(self.model, self.data)
-        self.data.qpos[:], self.data.qvel[:], self.data.act[:], self.data.ctrl[:] = qpos, qvel, act, ctrl
+        # mj_setConst works in the data it is given: keep the state, then recompute from it.
+        d = self.data
+        kept = [(name, getattr(d, name).copy()) for name in ("qpos", "qvel", "act", "ctrl", "qacc_warmstart")]
+        time_s = d.time
+        mujoco.mj_setConst(self.model, d)
+        for name, value in kept:
+            getattr(d, name)[:] = value
+        d.time = time_s
+        mujoco.mj_forward(self.model, d)
         mujoco.mj_setConst(self._oracle_model, self._oracle_data)
 
     # --- RobotBackend ----------------------------------------------------------------------
