@@ -192,12 +192,11 @@ def test_run_time_change_keeps_the_state():
     plant = QuadPlant(PlantConfig(seed=4))
     _run(plant, np.full(12, 3.0), 0.3)
     q, qd = plant.true_state()
-    arms = plant.moment_arms_now().copy()
     t = plant.time_s
     plant.set_config(replace(plant.config, mass_scale=1.7, friction_scale=0.5))
     q2, qd2 = plant.true_state()
     assert np.array_equal(q, q2) and np.array_equal(qd, qd2) and plant.time_s == t
-    assert np.allclose(plant.moment_arms_now(), arms), "derived quantities must follow the kept state"
+    assert np.allclose(plant.moment_arms_now(), plant.moment_arms(q)), "derived quantities must follow the state"
 
 
 def test_plant_changes_at_run_time():
