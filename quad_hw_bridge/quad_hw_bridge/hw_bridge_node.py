@@ -149,8 +149,15 @@ class HwBridgeNode(Node):
                 self._log_limited("poll", f"DAQ link poll failed: {type(exc).__name__}: {exc}")
                 time.sleep(0.05)
                 continue
-            for r in received:
-                self._on_state(r)
+            if not self.context.ok():
+                return  # shutting down: the publishers are gone
+            try:
+                for r in received:
+                    self._on_state(r)
+            except Exception as exc:
+                if not self.context.ok():
+                    return
+                self._log_limited("state", f"could not handle a DAQ state: {type(exc).__name__}: {exc}")
             up = self.link.link_up()
             if self._link_was_up and not up:
                 self._counts["link_downs"] += 1
