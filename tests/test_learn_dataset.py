@@ -91,6 +91,34 @@ def test_dataset_append_arrays_and_save_load_round_trip(tmp_path):
     assert back.lag_ticks == 2 and back.smoothing == Smoothing(7, 3)
 
 
+def test_records_with_gaps_are_split():
+    t, q, act, _ = _record(300)
+    keep = np.r_[0:100, 130:300]  # 30 ticks never arrived
+    ds = Dataset(smoothing=Smoothing(9, 3))
+    n = ds.append(Segment("babble", 0, t[keep], q[keep], act[keep]))
+    assert n == (100 - 8) + (170 - 8)
+    with pytest.raises(ValueError, match="without gaps"):
+        short = np.r_[0:6, 40:46, 80:86]  # three stretches of 6 ticks, each shorter than a window
+        ds.append(Segment("trial", 1, t[short], q[short], act[short]))
+
+
+def test_samples_against_the_babbling_ends_get_no_weight():
+    t = np.arange(400) * 0.01
+    q = np.tile(0.5 * np.sin(t)[:, None], (1, 8))
+    q[:100, 1] = q[:100, 1].min()  # the first leg's knee rests at its lowest angle for a second
+    q[:100, 1] = -0.5
+    act = np.zeros((400, 12))
+    ds = Dataset(smoothing=Smoothing(9, 3), limit_margin_rad=0.03)
+    ds.append(Segment("babble", 0, t, q, act))
+    w = ds.weights(Weighting())
+    X, _ = ds.arrays()
+    ends = ds.joint_ends()
+    np.testing.assert_allclose(ends[1], [-0.5, q[:, 1].max()])
+    near = (X[0, :, 0:2] < ends[0:2, 0] + 0.03) | (X[0, :, 0:2] > ends[0:2, 1] - 0.03)
+    assert near[:, 1].sum() > 80  # the resting knee
+    np.testing.assert_array_equal(w[0] == 0, near.any(axis=1))
+
+
 def test_load_errors_are_specific(tmp_path):
     with pytest.raises(FileNotFoundError, match="no data set"):
         Dataset.load(tmp_path / "missing.npz")
@@ -106,8 +134,9 @@ def test_weights_uniform_and_recency():
     for k in range(1, 4):
         ds.append(Segment("trial", k, *_record(200, seed=k)[:3]))
     w = ds.weights(Weighting("uniform"))
+    assert w.shape == (4, len(ds))
     np.testing.assert_allclose(w, 1.0)
-    w = ds.weights(Weighting("recency", half_life=1.0, floor=0.05))
+    w = ds.weights(Weighting("recency", half_life=1.0, floor=0.05))[0]
     sizes = [x.shape[1] for x in ds._X]
     per_sample = w[np.cumsum([0, *sizes[:-1]])]
     # Newer segments weigh more per sample, halving per segment of age, down to the floor.

@@ -54,7 +54,7 @@ def _sample(t):
 
 
 def test_feedback_law_and_switch():
-    fb = FeedbackConfig(enabled=True, kp=100.0, kv=0.0, kp_vel=2.0, ki=0.0)
+    fb = FeedbackConfig(enabled=True, kp=100.0, kv=0.0, kp_vel=2.0, ki=0.0, start_blend_s=0.0)
     probe = _Probe()
     ctl = TrialController(probe, _sample, fb, dt_s=0.01, lead_s=0.05)
     act, desired = ctl.step(1.0, np.full(8, 0.05))  # error e = 0.1 - 0.05 = 0.05
@@ -65,10 +65,26 @@ def test_feedback_law_and_switch():
     np.testing.assert_allclose(x[:, 2], 0.1 + 2.0 * 0.05)  # velocity input + kp_vel e
     np.testing.assert_allclose(x[:, 4], 100.0 * 0.05)  # acceleration input + kp e
     off = _Probe()
-    ctl = TrialController(off, _sample, FeedbackConfig(enabled=False, kp=100.0), dt_s=0.01, lead_s=0.0)
+    fb_off = FeedbackConfig(enabled=False, kp=100.0, start_blend_s=0.0)
+    ctl = TrialController(off, _sample, fb_off, dt_s=0.01, lead_s=0.0)
     ctl.step(1.0, np.full(8, 0.05))
     np.testing.assert_allclose(off.seen[-1][:, 4], 0.0)
     np.testing.assert_allclose(off.seen[-1][:, 0], 0.1)
+
+
+def test_start_blend_begins_at_the_measured_pose_and_joins_the_task():
+    probe = _Probe()
+    ctl = TrialController(probe, _sample, FeedbackConfig(enabled=False, start_blend_s=1.0), dt_s=0.01, lead_s=0.0)
+    ctl.step(0.0, np.full(8, 0.3))  # the legs rest 0.3 rad away from the task's start (0)
+    np.testing.assert_allclose(probe.seen[-1][:, 0], 0.3)
+    q = ctl.reference(0.5)[0]
+    np.testing.assert_allclose(q, 0.05 + 0.15, atol=1e-12)  # half way: half the offset left
+    q = ctl.reference(1.0)[0]
+    np.testing.assert_allclose(q, 0.1)
+    # Continuous velocity: numerical derivative of the blended reference matches its velocity.
+    h = 1e-5
+    np.testing.assert_allclose((ctl.reference(0.3 + h)[0] - ctl.reference(0.3 - h)[0]) / (2 * h),
+                               ctl.reference(0.3)[1], rtol=1e-5)
 
 
 def test_trial_log_segment_and_rmse():

@@ -24,6 +24,7 @@ Data sets save to and load from a single ``.npz`` file.
 """
 from __future__ import annotations
 
+import itertools
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -116,6 +117,23 @@ def differentiate(t_s: np.ndarray, q: np.ndarray, smoothing: Smoothing) -> tuple
         out.append(windows @ w)
     assert out[0].shape[0] == n - 2 * h
     return out[0], out[1], out[2]
+
+
+def split_at_gaps(t_s: np.ndarray, factor: float = 1.5) -> list[tuple[int, int]]:
+    """Index ranges [a, b) of a record's stretches whose steps stay below ``factor`` x the median step.
+
+    Raises:
+        ValueError: if the times do not increase strictly.
+    """
+    t_s = np.asarray(t_s, dtype=np.float64).reshape(-1)
+    if t_s.size < 2:
+        return [(0, t_s.size)]
+    dt = np.diff(t_s)
+    if np.any(dt <= 0):
+        raise ValueError("sample times must increase strictly")
+    cuts = np.flatnonzero(dt > factor * np.median(dt)) + 1
+    edges = [0, *cuts.tolist(), t_s.size]
+    return list(itertools.pairwise(edges))
 
 
 def pairs_from_stream(
@@ -256,10 +274,14 @@ class Dataset:
     def append(self, segment: Segment) -> int:
         """Add a record; return how many training pairs it gave.
 
+        A record with gaps (ticks that never reached the learner) is differentiated piece by
+        piece between the gaps.
+
         Raises:
-            ValueError: if the record cannot be differentiated (see :func:`pairs_from_stream`).
+            ValueError: if the record has non-finite values or no piece long enough to
+                differentiate.
         """
-        X, Y = pairs_from_stream(segment.t_s, segment.position, segment.activation, self.lag_ticks, self.smoothing)
+        X, Y = self._pairs(segment)
         self.segments.append(segment)
         self._X.append(X)
         self._Y.append(Y)
@@ -269,10 +291,25 @@ class Dataset:
         """Re-derive every training pair with another lag (and smoothing)."""
         smoothing = smoothing or self.smoothing
         smoothing.validate()
-        pairs = [pairs_from_stream(s.t_s, s.position, s.activation, lag_ticks, smoothing) for s in self.segments]
+        old = self.lag_ticks, self.smoothing
         self.lag_ticks, self.smoothing = int(lag_ticks), smoothing
+        try:
+            pairs = [self._pairs(s) for s in self.segments]
+        except ValueError:
+            self.lag_ticks, self.smoothing = old
+            raise
         self._X = [p[0] for p in pairs]
         self._Y = [p[1] for p in pairs]
+
+    def _pairs(self, seg: Segment) -> tuple[np.ndarray, np.ndarray]:
+        pieces = split_at_gaps(seg.t_s)
+        need = self.smoothing.window + self.lag_ticks
+        parts = [pairs_from_stream(seg.t_s[a:b], seg.position[a:b], seg.activation[a:b], self.lag_ticks,
+                                   self.smoothing) for a, b in pieces if b - a >= need]
+        if not parts:
+            raise ValueError(f"no stretch of the record without gaps is {self.smoothing.window + self.lag_ticks} "
+                             f"ticks long ({len(seg)} ticks in {len(pieces)} piece(s))")
+        return np.concatenate([p[0] for p in parts], axis=1), np.concatenate([p[1] for p in parts], axis=1)
 
     def arrays(self, kinds: tuple[str, ...] = KINDS) -> tuple[np.ndarray, np.ndarray]:
         """All training pairs of the given kinds: X (4, n, 6), Y (4, n, 3)."""

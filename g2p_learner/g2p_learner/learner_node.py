@@ -47,6 +47,7 @@ from g2p_learner.session import (
     LearnerSession,
     RequestError,
     TrialOutcome,
+    check_duration,
 )
 from g2p_msgs.msg import Activation, QuadKinematics, TrialResult
 from g2p_msgs.srv import Babble, Refine
@@ -241,6 +242,7 @@ class LearnerNode(Node):
         duration = float(request.trial_duration)
         if duration == 0.0:
             duration = self._params.config.trial_duration
+        check_duration(duration, "trial duration")
         if self.session.maps is None or not self.session.maps.trained:
             raise RequestError("no inverse maps yet: call /g2p/babble first")
         if self._sampler is None:

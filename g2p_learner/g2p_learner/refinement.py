@@ -43,6 +43,9 @@ class FeedbackConfig:
         kq: position error into the position input (dimensionless): the map then supplies the
             static torque (gravity, mostly) of a pose beyond the desired one, which pulls the leg back.
         kq_i: integral of the position error into the position input (1/s).
+        measured_position: feed the measured angles (not the desired ones) as the maps'
+            position input, as a computed-torque law evaluates the static torques at the
+            actual pose; the feedback then acts through the acceleration input.
         kp: position error into the acceleration input (1/s^2).
         kv: velocity error into the acceleration input (1/s).
         kp_vel: position error into the velocity input (1/s).
@@ -55,6 +58,7 @@ class FeedbackConfig:
     enabled: bool = True
     kq: float = 0.0
     kq_i: float = 0.0
+    measured_position: bool = False
     kp: float = 400.0
     kv: float = 40.0
     kp_vel: float = 0.0
@@ -176,6 +180,8 @@ class TrialController:
             ev = qd_now[1] - v_meas
             lim = self.fb.integral_limit
             self._integral = np.clip(self._integral + e * self.dt_s, -lim, lim)
+            if self.fb.measured_position:
+                q_in = q_meas + (ahead[0] - ref_now[0])
             q_in = q_in + self.fb.kq * e + self.fb.kq_i * self._integral
             v_in += self.fb.kp_vel * e
             a_in += self.fb.kv * ev + self.fb.kp * e + self.fb.ki * self._integral

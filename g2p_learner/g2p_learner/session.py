@@ -86,6 +86,8 @@ class LearnerConfig:
     kq: float = field(default=0.0, metadata={"doc": "position error -> position input", "dynamic": True})
     kq_i: float = field(default=0.0, metadata={"doc": "integral of position error -> position input (1/s)",
                                                "dynamic": True})
+    measured_position: bool = field(default=False, metadata={
+        "doc": "feedback: measured angles as the maps' position input (computed-torque style)", "dynamic": True})
     kp: float = field(default=400.0, metadata={"doc": "position error -> acceleration (1/s^2)", "dynamic": True})
     kv: float = field(default=40.0, metadata={"doc": "velocity error -> acceleration (1/s)", "dynamic": True})
     kp_vel: float = field(default=0.0, metadata={"doc": "position error -> velocity (1/s)", "dynamic": True})
@@ -113,8 +115,8 @@ class LearnerConfig:
                          self.weight_decay, self.train_threads, self.clip_inputs)
 
     def feedback_config(self) -> FeedbackConfig:
-        return FeedbackConfig(self.feedback, self.kq, self.kq_i, self.kp, self.kv, self.kp_vel, self.ki,
-                              self.integral_limit, self.velocity_cutoff_hz, self.start_blend)
+        return FeedbackConfig(self.feedback, self.kq, self.kq_i, self.measured_position, self.kp, self.kv,
+                              self.kp_vel, self.ki, self.integral_limit, self.velocity_cutoff_hz, self.start_blend)
 
     def smoothing(self) -> Smoothing:
         return Smoothing(self.smooth_window, self.smooth_order)
@@ -182,6 +184,8 @@ class _Phase:
         self.controller: TrialController | None = None
         self.kind = ""
         self.feedback = False
+        self.log_last_elapsed = -1.0
+        self.last_act = np.zeros(N_TENDONS)
 
 
 class LearnerSession:
@@ -207,6 +211,7 @@ class LearnerSession:
         self._lock = threading.Lock()
         self._phase: _Phase | None = None
         self.ticks = 0
+        self.stale_ticks = 0
 
     # ------------------------------------------------------------------ settings
     def set_config(self, config: LearnerConfig) -> None:
@@ -229,7 +234,7 @@ class LearnerSession:
         Raises:
             RequestError: for a non-positive or absurd duration, or while another phase runs.
         """
-        _check_duration(duration_s, "babble duration")
+        check_duration(duration_s, "babble duration")
         phase = _Phase(BABBLE, float(duration_s))
         phase.babble = BabbleSchedule(N_TENDONS, self.config.babble(), int(seed))
         self._arm(phase)
@@ -244,7 +249,7 @@ class LearnerSession:
         if self.maps is None or not self.maps.trained:
             raise RequestError("no inverse maps yet: call /g2p/babble first (refinement needs maps trained "
                                "on babbling)")
-        _check_duration(duration_s, "trial duration")
+        check_duration(duration_s, "trial duration")
         phase = _Phase(REFINE, float(duration_s))
         fb = self.config.feedback_config()
         phase.controller = TrialController(self.maps, sample, fb, self.dt_s, self.config.lag_ticks * self.dt_s)
@@ -285,7 +290,13 @@ class LearnerSession:
             if phase.t0_s is None:
                 phase.t0_s = t_s
             elapsed = t_s - phase.t0_s
-            if elapsed >= phase.duration_s or elapsed < 0:
+            if elapsed <= phase.log_last_elapsed:
+                # A tick not newer than the last one of this phase (a duplicate or a clock
+                # that went back): answered with the phase's last activation, not recorded.
+                self.stale_ticks += 1
+                return phase.last_act.copy(), phase.mode, 0 if phase.mode != REFINE else self.trials_done + 1, None
+            phase.log_last_elapsed = elapsed
+            if elapsed >= phase.duration_s:
                 phase.end_s = t_s
                 self._phase = None
                 phase.done.set()
@@ -293,9 +304,11 @@ class LearnerSession:
         if phase.mode == BABBLE:
             act = phase.babble.activation(elapsed)
             phase.log.add(t_s, q, q, act)
+            phase.last_act = act
             return act, BABBLE, 0, None
         act, desired = phase.controller.step(elapsed, q)
         phase.log.add(t_s, q, desired[0], act)
+        phase.last_act = act
         return act, REFINE, self.trials_done + 1, desired
 
     # ------------------------------------------------------------------ after a phase
@@ -416,7 +429,8 @@ class LearnerSession:
                  f"{len(dataset)} pairs")
 
 
-def _check_duration(duration_s: float, what: str) -> None:
+def check_duration(duration_s: float, what: str) -> None:
+    """Raise RequestError unless 0 < duration_s <= MAX_PHASE_S (and finite)."""
     if not np.isfinite(duration_s) or duration_s <= 0:
         raise RequestError(f"{what} must be > 0 s, got {duration_s}")
     if duration_s > MAX_PHASE_S:

@@ -1,0 +1,223 @@
+"""The full G2P curriculum through the real node graph in lockstep, timed.
+
+Starts sim_driver (lockstep), trajectory_generator, tension_controller and learner as
+separate processes on a private ROS domain, calls /g2p/babble then /g2p/refine, and prints a
+table: RMSE of each trial (trial 1 runs the maps trained on babbling alone), training time of
+each retraining, and the run's wall time, robot time and their ratio. With ``--oracle`` it
+also runs, in-process and for scale only, the same trial driven open loop by MuJoCo's inverse
+dynamics (see g2p_learner.oracle), on the same plant settings.
+
+    python bench/bench_learning.py                      # 5 min babbling, 15 trials of 20 s
+    python bench/bench_learning.py --babble 60 --trials 5 --set feedback:=false
+    python bench/bench_learning.py --plant mass_scale:=1.5 --task orbit --oracle
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+PY = sys.executable
+
+
+def _parse() -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--babble", type=float, default=300.0, help="babbling duration (s of robot time)")
+    p.add_argument("--trials", type=int, default=15)
+    p.add_argument("--trial-duration", type=float, default=20.0)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--set", action="append", default=[], metavar="NAME:=VALUE", help="learner parameter")
+    p.add_argument("--plant", action="append", default=[], metavar="NAME:=VALUE", help="sim_driver parameter")
+    p.add_argument("--task", default="trot")
+    p.add_argument("--task-set", action="append", default=[], metavar="NAME:=VALUE",
+                   help="trajectory_generator parameter")
+    p.add_argument("--oracle", action="store_true",
+                   help="also run the inverse-dynamics oracle trial in-process (for scale)")
+    p.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "0")) or 91)
+    p.add_argument("--json", default="", help="write the results here")
+    p.add_argument("--keep", default="", help="folder for node logs and the checkpoint (default: a temp folder)")
+    return p.parse_args()
+
+
+def _start(args: list[str], log: Path, env: dict) -> subprocess.Popen:
+    fh = open(log, "wb")
+    proc = subprocess.Popen(args, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                            start_new_session=True)
+    fh.close()
+    return proc
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, signal.SIGINT)
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(5)
+        except ProcessLookupError:
+            pass
+
+
+def _call(node, srv_type, name: str, request, timeout_s: float):
+    client = node.create_client(srv_type, name)
+    if not client.wait_for_service(timeout_sec=60.0):
+        raise SystemExit(f"service {name} did not appear; see the node logs")
+    future = client.call_async(request)
+    deadline = time.monotonic() + timeout_s
+    while not future.done():
+        if time.monotonic() > deadline:
+            raise SystemExit(f"{name} did not answer within {timeout_s:.0f} s")
+        time.sleep(0.05)
+    return future.result()
+
+
+def _oracle_rmse(args, plant_sets: dict, task_sets: dict) -> list[float]:
+    """One in-process trial per plant driven open loop by the inverse-dynamics oracle."""
+    import dataclasses
+
+    from g2p_learner.oracle import InverseDynamicsOracle
+    from g2p_learner.pipeline import InProcessRig
+    from g2p_learner.refinement import rmse_last_half
+    from g2p_learner.session import LearnerConfig
+    from quad_sim_driver.plant import PlantConfig
+    from trajectory_gen.tasks import make_task
+
+    names = {"mass_scale": "mass_scale", "damping_scale": "damping_scale", "friction_scale": "friction_scale",
+             "motor_strength": "motor_strength", "command_delay": "command_delay_s", "seed": "seed"}
+    plant = PlantConfig(seed=args.seed)
+    plant = dataclasses.replace(plant, **{names[k]: v for k, v in plant_sets.items() if k in names})
+    task = make_task(args.task, **task_sets)
+    rig = InProcessRig(LearnerConfig(), plant, task, log=lambda s: None)
+    oracle = InverseDynamicsOracle(rig.plant, task.sample, rig.tension.pi.config.pretension_n,
+                                   rig.tension.pi.config.max_tension_n)
+    rig.idle(1.0)
+    t0 = rig.plant.time_s
+    ts, qs, qd = [], [], []
+    for _ in range(round(args.trial_duration / rig.dt_s)):
+        st = rig.plant.read()
+        t = st.time_s - t0
+        act = oracle.activation(t)
+        rig.tension.set_tension(st.tension)
+        rig.tension.set_activation(act, st.time_s)
+        rig.plant.write(rig.tension.command(st.time_s))
+        rig.plant.step(rig.dt_s)
+        ts.append(t)
+        qs.append(st.position)
+        qd.append(task.sample(t)[0])
+    return rmse_last_half(np.array(ts), np.array(qd), np.array(qs), args.trial_duration).tolist()
+
+
+def _value(text: str):
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def main() -> int:
+    args = _parse()
+    work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="bench_learning_"))
+    work.mkdir(parents=True, exist_ok=True)
+    env = {**os.environ, "ROS_DOMAIN_ID": str(args.domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+           "PYTHONUNBUFFERED": "1"}
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    cfg = REPO / "config"
+    sim = ["-p", "use_sim_time:=true"]
+    plant = [a for s in args.plant for a in ("-p", s)]
+    task = [a for s in args.task_set for a in ("-p", s)]
+    learner = [a for s in args.set for a in ("-p", s)]
+    procs = [
+        _start([PY, "-m", "quad_sim_driver.sim_driver_node", "--ros-args", "--params-file",
+                str(cfg / "sim_driver.yaml"), "-p", f"seed:={args.seed}", "-p", "clock_mode:=lockstep", *plant],
+               work / "sim_driver.log", env),
+        _start([PY, "-m", "trajectory_gen.trajectory_node", "--ros-args", "--params-file",
+                str(cfg / "trajectory_generator.yaml"), *sim, "-p", f"task:={args.task}", *task],
+               work / "trajectory_generator.log", env),
+        _start([PY, "-m", "quad_hw_bridge.tension_controller_node", "--ros-args", "--params-file",
+                str(cfg / "tension_controller.yaml"), *sim], work / "tension_controller.log", env),
+        _start([PY, "-m", "g2p_learner.learner_node", "--ros-args", "--params-file", str(cfg / "learner.yaml"), *sim,
+                "-p", f"seed:={args.seed}", "-p", f"checkpoint_dir:={work / 'maps'}", *learner],
+               work / "learner.log", env),
+    ]
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rosgraph_msgs.msg import Clock
+
+    from g2p_msgs.srv import Babble, Refine
+
+    rclpy.init()
+    node = rclpy.create_node("bench_learning")
+    clock = {"t": 0.0}
+    node.create_subscription(Clock, "/clock", lambda m: clock.__setitem__("t", m.clock.sec + m.clock.nanosec * 1e-9),
+                             10)
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    spin = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05) for _ in iter(lambda: rclpy.ok(), False)],
+                            daemon=True)
+    spin.start()
+    try:
+        t_start = time.monotonic()
+        sim_start = clock["t"]
+        b = _call(node, Babble, "/g2p/babble", Babble.Request(duration=args.babble, seed=args.seed),
+                  timeout_s=60 + 20 * args.babble)
+        t_babble = time.monotonic()
+        if not b.success:
+            raise SystemExit(f"babble failed: {b.message}")
+        r = _call(node, Refine, "/g2p/refine", Refine.Request(trials=args.trials, trial_duration=args.trial_duration),
+                  timeout_s=60 + 20 * args.trials * (args.trial_duration + 5))
+        t_end = time.monotonic()
+        sim_end = clock["t"]
+        if not r.success:
+            print(f"refine stopped: {r.message}", file=sys.stderr)
+    finally:
+        for p in reversed(procs):
+            _stop(p)
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+    rm = [float(np.degrees(x.rmse_mean)) for x in r.results]
+    worst = [float(np.degrees(max(x.rmse))) for x in r.results]
+    train = [float(x.train_seconds) for x in r.results]
+    wall = t_end - t_start
+    sim_s = sim_end - sim_start
+    print(f"# G2P curriculum over the graph (lockstep): babble {args.babble:g} s, {args.trials} x "
+          f"{args.trial_duration:g} s trials, task {args.task}, seed {args.seed}, learner {args.set or 'defaults'}, "
+          f"plant {args.plant or 'default'}")
+    print(f"babbling: {b.message}")
+    print("trial | RMSE mean (deg) | worst joint (deg) | retrain (s) | data set | feedback")
+    for x, m, w, t in zip(r.results, rm, worst, train, strict=True):
+        print(f"{x.trial:5d} | {m:15.3f} | {w:17.3f} | {t:11.2f} | {x.dataset_size:8d} | {x.feedback}")
+    if len(rm) >= 5:
+        print(f"median RMSE of the last 5 trials: {np.median(rm[-5:]):.3f} deg; last {rm[-1]:.3f} deg; "
+              f"first/median-last-5 ratio {rm[0] / max(np.median(rm[-5:]), 1e-9):.2f}")
+    print(f"wall {wall:.1f} s (babble phase {t_babble - t_start:.1f} s), robot time {sim_s:.1f} s, "
+          f"robot/wall {sim_s / wall:.2f}x; retraining {np.mean(train):.2f} s mean, {np.max(train):.2f} s max")
+    out = {"rmse_deg": rm, "worst_deg": worst, "train_s": train, "wall_s": wall, "sim_s": sim_s,
+           "babble": b.message, "args": vars(args)}
+    if args.oracle:
+        plant_sets = {k: _value(v) for k, _, v in (s.partition(":=") for s in args.plant)}
+        task_sets = {k: _value(v) for k, _, v in (s.partition(":=") for s in args.task_set)}
+        orc = _oracle_rmse(args, plant_sets, task_sets)
+        out["oracle_deg"] = float(np.degrees(np.mean(orc)))
+        print(f"oracle (in-process, open loop, MuJoCo inverse dynamics): RMSE {out['oracle_deg']:.3f} deg "
+              f"(worst joint {np.degrees(max(orc)):.3f})")
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1))
+    print(f"logs and maps in {work}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

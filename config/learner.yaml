@@ -1,0 +1,49 @@
+# learner: G2P babbling, per-leg inverse maps and refinement trials (g2p_learner).
+# Use with:  ros2 run g2p_learner learner --ros-args --params-file config/learner.yaml -p use_sim_time:=true
+# Written by `python -m g2p_learner.config_yaml` from the defaults (what worked best in the
+# measurements of g2p_learner/README.md); settings marked (run time) may be changed with
+# ros2 param set /learner NAME VALUE and apply from the next babbling run or trial.
+learner:
+  ros__parameters:
+    seed: 0  # seed of babbling, weight init and batch order
+    trial_duration: 20.0  # default refinement trial length (s) (run time)
+    control_rate: 100.0  # control tick rate of the driver (Hz)
+    babble_low: 0.0  # smallest babbling activation (run time)
+    babble_high: 0.1  # largest babbling activation (run time)
+    babble_scale: [1.0, 1.0, 1.0]  # per-tendon factor on the babbling range (m0, m1, m2 of each leg, or 12 values) (run time)
+    babble_hold: "uniform"  # hold distribution: uniform or exponential (run time)
+    babble_hold_min: 0.05  # shortest hold (s) (run time)
+    babble_hold_max: 0.5  # longest hold (s) (run time)
+    babble_hold_mean: 0.2  # mean hold, exponential (s) (run time)
+    lag_ticks: 2  # activation at tick i pairs with kinematics at i+lag
+    limit_margin: 0.03  # samples with a joint this close (rad) to its babbling extremes are not trained on
+    smooth_window: 9  # Savitzky-Golay window (ticks, odd)
+    smooth_order: 3  # Savitzky-Golay polynomial order
+    weighting: "uniform"  # sample weighting: uniform or recency (run time)
+    weighting_half_life: 3.0  # recency half-life (segments) (run time)
+    weighting_floor: 0.1  # recency weight floor (run time)
+    hidden: 32  # hidden neurons per leg map
+    hidden_activation: "tanh"  # tanh, sigmoid or relu
+    output_activation: "linear"  # linear (clipped) or sigmoid
+    learning_rate: 0.003  # Adam step size
+    batch_size: 256  # mini-batch size
+    epochs_babble: 30  # epochs of the first training
+    epochs_refine: 5  # epochs of each retraining (run time)
+    max_steps_refine: 2000  # cap on steps per retraining (0 = none) (run time)
+    weight_decay: 0.0  # Adam weight decay
+    train_threads: 1  # torch threads for training
+    feedback: true  # position-error feedback in trials (run time)
+    kq: 0.0  # position error -> position input (run time)
+    kq_i: 0.0  # integral of position error -> position input (1/s) (run time)
+    measured_position: false  # feedback: measured angles as the maps' position input (computed-torque style) (run time)
+    kp: 400.0  # position error -> acceleration (1/s^2) (run time)
+    kv: 40.0  # velocity error -> acceleration (1/s) (run time)
+    kp_vel: 0.0  # position error -> velocity (1/s) (run time)
+    ki: 0.0  # integral of position error -> acceleration (1/s^3) (run time)
+    integral_limit: 0.05  # bound on the error integral (rad s) (run time)
+    velocity_cutoff_hz: 20.0  # low-pass of the measured velocity (Hz) (run time)
+    start_blend: 2.0  # blend from the starting pose into the task (s) (run time)
+    clip_inputs: true  # clip map inputs to their babbling range
+    checkpoint_dir: ""  # checkpoint folder ('' = none)
+    resume: false  # continue from the checkpoint in checkpoint_dir
+    stall_timeout: 30.0  # wall s without a joint state before a running babble/refine call gives up (run time)
