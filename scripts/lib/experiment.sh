@@ -116,26 +116,34 @@ print(math.ceil(sim_s * factor + slack))
 EOF
 }
 
+# --params-file config/NODE.yaml if that file exists (a node's defaults otherwise).
+_g2p_params_file() {
+  local f="$G2P_CONFIG_DIR/$1.yaml"
+  if [ -f "$f" ]; then printf '%s\n' --params-file "$f"; fi
+}
+
 g2p_exp_start_graph() {
   local learner_overrides=("$@")
   local sim=(-p use_sim_time:=true)
   # The recorder first, so that it records the whole run from the first tick.
-  g2p_start recorder ros2 run g2p_learner recorder --ros-args \
-    --params-file "$G2P_CONFIG_DIR/recorder.yaml" "${sim[@]}" \
+  local pf
+  mapfile -t pf < <(_g2p_params_file recorder)
+  g2p_start recorder ros2 run g2p_learner recorder --ros-args "${pf[@]}" "${sim[@]}" \
     -p "output:=$G2P_OUT/bag" -p "topics:=[${G2P_RECORD_TOPICS//,/, }]"
   # The sim driver is the clock (it publishes /clock), so it alone runs on wall time.
-  g2p_start sim_driver ros2 run quad_sim_driver sim_driver --ros-args \
-    --params-file "$G2P_CONFIG_DIR/sim_driver.yaml" \
+  mapfile -t pf < <(_g2p_params_file sim_driver)
+  g2p_start sim_driver ros2 run quad_sim_driver sim_driver --ros-args "${pf[@]}" \
     -p "seed:=$G2P_SEED" -p "clock_mode:=$G2P_CLOCK_MODE"
-  g2p_start trajectory_generator ros2 run trajectory_gen trajectory_generator --ros-args \
-    --params-file "$G2P_CONFIG_DIR/trajectory_generator.yaml" "${sim[@]}" -p "task:=$G2P_TASK"
-  g2p_start tension_controller ros2 run quad_hw_bridge tension_controller --ros-args \
-    --params-file "$G2P_CONFIG_DIR/tension_controller.yaml" "${sim[@]}"
+  mapfile -t pf < <(_g2p_params_file trajectory_generator)
+  g2p_start trajectory_generator ros2 run trajectory_gen trajectory_generator --ros-args "${pf[@]}" "${sim[@]}" \
+    -p "task:=$G2P_TASK"
+  mapfile -t pf < <(_g2p_params_file tension_controller)
+  g2p_start tension_controller ros2 run quad_hw_bridge tension_controller --ros-args "${pf[@]}" "${sim[@]}"
   local lp=()
   local o
   for o in "${learner_overrides[@]}"; do lp+=(-p "$o"); done
-  g2p_start learner ros2 run g2p_learner learner --ros-args \
-    --params-file "$G2P_CONFIG_DIR/learner.yaml" "${sim[@]}" \
+  mapfile -t pf < <(_g2p_params_file learner)
+  g2p_start learner ros2 run g2p_learner learner --ros-args "${pf[@]}" "${sim[@]}" \
     -p "seed:=$G2P_SEED" -p "trial_duration:=$G2P_TRIAL_S" -p "checkpoint_dir:=$G2P_OUT/maps" "${lp[@]}"
   g2p_say "started recorder, sim_driver, trajectory_generator, tension_controller, learner; waiting for their services"
   g2p_wait_services 120 /g2p/babble /g2p/refine /quad/reset
