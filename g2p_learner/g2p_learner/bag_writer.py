@@ -68,7 +68,7 @@ class WriterConfig:
     flush_period_s: float = 1.0
     compression: str = "zstd"
     max_queue: int = 100_000
-    metadata_period_s: float = 2.0
+    metadata_period_s: float = 1.0
     ros_distro: str = "jazzy"
     fsync_on_close: bool = True
 

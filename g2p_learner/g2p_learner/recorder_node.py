@@ -28,6 +28,7 @@ file holds every chunk closed so far (``flush_period`` bounds the loss) and
 """
 from __future__ import annotations
 
+import dataclasses
 import re
 import sys
 import time
@@ -138,15 +139,22 @@ class RecorderNode(Node):
 
     Args:
         parameter_overrides: parameters given in code (``ros2 bag record`` uses this).
+        topics: if given, the topics to record instead of the ``topics`` parameter (may be
+            empty, which a ROS string-array parameter cannot be).
 
     Raises:
         ValueError: on bad parameters or an output folder that exists (nothing is touched).
     """
 
-    def __init__(self, parameter_overrides: list[Parameter] | None = None) -> None:
+    def __init__(self, parameter_overrides: list[Parameter] | None = None,
+                 topics: list[str] | None = None) -> None:
         super().__init__("recorder", parameter_overrides=parameter_overrides or [])
         self._params = ParamBinder(self, RecorderConfig(), validate_recorder_config)
-        cfg = self.config = self._params.config
+        cfg = self._params.config
+        if topics is not None:
+            cfg = dataclasses.replace(cfg, topics=tuple(topics))
+            validate_recorder_config(cfg)
+        self.config = cfg
         self._sim_time = bool(self.get_parameter("use_sim_time").value)
         self._regex = re.compile(cfg.regex) if cfg.regex else None
         self._exclude = re.compile(cfg.exclude_regex) if cfg.exclude_regex else None
