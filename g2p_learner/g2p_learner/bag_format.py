@@ -91,7 +91,7 @@ def parse_qos_profiles(value: Any) -> list[dict[str, Any]]:
         try:
             value = yaml.safe_load(value)
         except yaml.YAMLError as exc:
-            raise MetadataError(f"offered_qos_profiles is not valid YAML: {exc}") from None
+            raise MetadataError(f"offered_qos_profiles is not valid YAML ({_yaml_problem(exc)})") from None
     if value is None:
         return []
     if not isinstance(value, list) or not all(isinstance(p, dict) for p in value):
@@ -263,8 +263,15 @@ def read_metadata(folder: Path) -> BagMetadata:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise MetadataError(f"{path} is not valid YAML: {exc}") from None
+        raise MetadataError(f"{path} is not valid YAML ({_yaml_problem(exc)})") from None
     return metadata_from_dict(data, str(path))
+
+
+def _yaml_problem(exc: yaml.YAMLError) -> str:
+    """A YAML error in one line: what and where."""
+    mark = getattr(exc, "problem_mark", None)
+    problem = getattr(exc, "problem", None) or " ".join(str(exc).split())
+    return f"{problem} at line {mark.line + 1}" if mark is not None else problem
 
 
 def write_metadata(folder: Path, meta: BagMetadata) -> None:

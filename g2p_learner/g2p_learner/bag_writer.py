@@ -263,6 +263,12 @@ class BagWriter:
             self._closed = True
             self._queue.put(("close",))
             self._thread.join()
+            if self._error is not None:
+                # The writer thread stopped on the error: record the final counts of drops.
+                try:
+                    self._write_metadata()
+                except OSError:
+                    pass
         return self.summary()
 
     def summary(self) -> WriterSummary:
@@ -319,7 +325,12 @@ class BagWriter:
 
     def _fail(self, exc: BaseException) -> None:
         self._error = f"{type(exc).__name__}: {exc}"
-        # Messages still queued are lost: count them.
+        # Messages of the chunk that could not be written, and those still queued, are lost:
+        # count them.
+        for topic, pc in self._pending_counts.items():
+            self.counts[topic].dropped += pc.written
+        self._pending_counts.clear()
+        self._pending_since = None
         while True:
             try:
                 item = self._queue.get_nowait()
