@@ -111,7 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_qos_arguments(p, "publish", None, "reliable, transient local, depth 1")
 
     p = verbs.add_parser("hz", help="Print the average receiving rate to screen")
-    add_node_arguments(p, spin_time_s=0.5)
+    add_node_arguments(p, spin_time_s=DISCOVERY_TIMEOUT_S)
     p.add_argument("topic_name", help="Name of the ROS topic to listen to (e.g. '/chatter')")
     p.add_argument("--window", "-w", dest="window_size", type=_positive_int, default=DEFAULT_WINDOW_SIZE,
                    help=f"window size, in # of messages, for calculating rate (default: {DEFAULT_WINDOW_SIZE})")
