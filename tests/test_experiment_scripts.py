@@ -23,7 +23,7 @@ from g2p_common.names import JOINT_NAMES
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-SHORT = ["--babble-s", "8", "--trials", "2", "--trial-s", "4", "--no-setup"]
+SHORT = ["--babble-s", "40", "--trials", "2", "--trial-s", "4", "--no-setup"]  # the learner needs ~40 s of babbling
 RUN_TIMEOUT_S = 900
 RESULT_FILES = ("bag/metadata.yaml", "maps/maps.pt", "summary.csv", "summary.txt", "run.yaml",
                 "fig3_foot_paths.png", "fig4_rmse_boxplot.png", "fig5_joint_tracking.png")

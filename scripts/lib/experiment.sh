@@ -14,7 +14,7 @@
 
 G2P_REPO=${G2P_REPO:-$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)}
 G2P_CONFIG_DIR=${G2P_CONFIG_DIR:-$G2P_REPO/config}
-G2P_RECORD_TOPICS="/quad/joint_states,/quad/tendon_state,/quad/activation,/quad/motor_command,/trajectory/cycle,/g2p/desired,/g2p/trial_result,/clock,/parameter_events,/rosout"
+G2P_RECORD_TOPICS="/quad/joint_states,/quad/tendon_state,/quad/activation,/quad/motor_command,/trajectory/cycle,/g2p/desired,/g2p/trial_result,/clock,/parameter_events"
 
 g2p_exp_usage() {
   cat <<EOF
