@@ -5,7 +5,8 @@ Endpoints (relative to the node, so ``--ros-args -r __node:=demo`` puts them und
 - services ``~/trigger`` (std_srvs/Trigger, counts calls), ``~/babble`` (g2p_msgs/Babble: answers
   ``samples = duration * 100`` and the seed in ``message``), ``~/refine`` (g2p_msgs/Refine: one
   TrialResult per trial), ``~/last_command`` (std_srvs/Trigger: the last ``~/command`` voltages
-  and the last ``~/stamped`` stamp, as YAML in ``message``);
+  and how many arrived, and the last ``~/stamped`` stamp, as YAML in ``message``), ``~/quit``
+  (std_srvs/Trigger: the node shuts down without answering, as on Ctrl-C during a call);
 - topics ``~/activation`` (g2p_msgs/Activation, reliable, every 50 ms of the node's clock),
   ``~/latched`` (std_msgs/String, transient local, once), and subscriptions ``~/command``
   (g2p_msgs/MotorCommand), ``~/stamped`` (std_msgs/Header);
@@ -64,6 +65,8 @@ class DemoNode(Node):
         self.create_service(Babble, "~/babble", self.on_babble)
         self.create_service(Refine, "~/refine", self.on_refine)
         self.create_service(Trigger, "~/last_command", self.on_last_command)
+        self.create_service(Trigger, "~/quit", self.on_quit)
+        self.commands = 0
         self.activation_pub = self.create_publisher(Activation, "~/activation", qos.CONTROL)
         latched = self.create_publisher(String, "~/latched", qos.LATCHED)
         latched.publish(String(data="cycle ready"))
@@ -111,7 +114,11 @@ class DemoNode(Node):
         return response
 
     def on_command(self, msg: MotorCommand) -> None:
+        self.commands += 1
         self.last_voltage = list(msg.voltage)
+
+    def on_quit(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        raise KeyboardInterrupt  # leaves the spin like Ctrl-C: clean shutdown, no answer
 
     def on_stamped(self, msg: Header) -> None:
         self.last_stamp_ns = stamp_to_ns(msg.stamp)
@@ -119,7 +126,7 @@ class DemoNode(Node):
     def on_last_command(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         response.success = True
         response.message = yaml.safe_dump(
-            {"voltage": self.last_voltage, "stamp_ns": self.last_stamp_ns,
+            {"voltage": self.last_voltage, "commands": self.commands, "stamp_ns": self.last_stamp_ns,
              "now_ns": self.get_clock().now().nanoseconds}, default_flow_style=True, width=1000).strip()
         return response
 

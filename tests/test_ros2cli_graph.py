@@ -114,6 +114,14 @@ def test_topic_list_echo_pub_hz(procs, demo_env):
     reported = yaml.safe_load(out.split("message='", 1)[1].rsplit("')", 1)[0])
     assert reported["voltage"] == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, 12.5]
 
+    assert reported["commands"] == 1
+    rc, out, _ = call("topic", "pub", "-r", "20", "--times", "4", "/demo/command", "g2p_msgs/msg/MotorCommand",
+                      "{voltage: [0.5]}")
+    assert rc == 0 and out.count("publishing #") == 4 and "publishing #4: " in out
+    rc, out, _ = call("service", "call", "/demo/last_command", "std_srvs/srv/Trigger")
+    reported = yaml.safe_load(out.split("message='", 1)[1].rsplit("')", 1)[0])
+    assert reported["commands"] == 5 and reported["voltage"] == [0.5]
+
     rc, _, err = call("topic", "pub", "--once", "/demo/command", "g2p_msgs/msg/MotorCommand", "{volts: [1]}")
     assert rc != 0 and "Failed to populate field: 'MotorCommand' object has no attribute 'volts'" in err
     rc, _, err = call("topic", "echo", "/no/such/topic", "--once", "--spin-time", "1")
@@ -184,4 +192,16 @@ def test_interrupted_commands_stop_cleanly(procs, demo_env):
     time.sleep(0.5)
     assert procs.stop(waiting) == 0
     assert "Traceback" not in procs.output(waiting) + procs.output(echo)
+
+    # Repeated calls at a rate, until interrupted.
+    repeat = procs.start(fallback_cmd("service", "call", "-r", "10", "/demo/trigger", "std_srvs/srv/Trigger"),
+                         name="call_rate")
+    wait_for(lambda: procs.output(repeat).count("response:") >= 3, 60, "three responses")
+    assert procs.stop(repeat) == 0
+    assert "message='triggered 3'" in procs.output(repeat)
+
+    # The server shuts down while the call is pending: an error, not a wait forever.
+    rc, out, err = call("service", "call", "/demo/quit", "std_srvs/srv/Trigger")
+    assert rc == 1 and "response:" not in out
+    assert "The server of /demo/quit went away before answering" in err
 
