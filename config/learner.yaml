@@ -44,6 +44,7 @@ learner:
     velocity_cutoff_hz: 20.0  # low-pass of the measured velocity (Hz) (run time)
     start_blend: 2.0  # blend from the starting pose into the task (s) (run time)
     clip_inputs: true  # clip map inputs to their babbling range
+    clip_margin: 0.0  # widen the clipping range by this fraction of its span
     checkpoint_dir: ""  # checkpoint folder ('' = none)
     resume: false  # continue from the checkpoint in checkpoint_dir
     stall_timeout: 30.0  # wall s without a joint state before a running babble/refine call gives up (run time)

@@ -353,7 +353,11 @@ class Dataset:
         else:
             age = np.arange(len(sizes))[::-1].astype(np.float64)  # the newest segment has age 0
             per_seg = np.maximum(weighting.floor, 0.5 ** (age / weighting.half_life))
-        w = np.repeat(per_seg, sizes.astype(np.int64))[None, :] * self.free_mask(self.arrays()[0])
+        mask = self.free_mask(self.arrays()[0])
+        # A leg that never left the neighbourhood of its ends (a very short babbling run)
+        # keeps all its samples rather than none.
+        mask[~mask.any(axis=1)] = True
+        w = np.repeat(per_seg, sizes.astype(np.int64))[None, :] * mask
         total = w.sum(axis=1, keepdims=True)
         return np.where(total > 0, w * w.shape[1] / np.maximum(total, 1e-12), 0.0)
 

@@ -48,6 +48,8 @@ class MapConfig:
         clip_inputs: at run time, clip each input to the range it had in the babbling data
             (a network extrapolates badly; a large feedback term would otherwise leave the
             region the map was trained on).
+        clip_margin: the clipping range is the babbling range widened on each side by this
+            fraction of its span.
     """
 
     hidden: int = 32
@@ -61,6 +63,7 @@ class MapConfig:
     weight_decay: float = 0.0
     threads: int = 1
     clip_inputs: bool = True
+    clip_margin: float = 0.0
 
     def validate(self) -> None:
         """Raise ValueError with the reason for a setting that cannot work."""
@@ -77,6 +80,8 @@ class MapConfig:
         if self.epochs_babble < 1 or self.epochs_refine < 0:
             raise ValueError(f"epochs_babble must be >= 1 and epochs_refine >= 0, got "
                              f"{self.epochs_babble}, {self.epochs_refine}")
+        if not 0 <= self.clip_margin <= 10:
+            raise ValueError(f"clip_margin must be in [0, 10], got {self.clip_margin}")
         if self.max_steps_refine < 0 or self.weight_decay < 0 or self.threads < 1:
             raise ValueError("max_steps_refine and weight_decay must be >= 0 and threads >= 1")
 
@@ -160,6 +165,7 @@ class InverseMaps:
             self.x_lo[li], self.x_hi[li] = used.min(axis=0), used.max(axis=0)
         self.fitted_scaler = True
         self._refresh_numpy()
+        self._refresh_numpy()
 
     # ------------------------------------------------------------------ training
     def fit(self, X: np.ndarray, Y: np.ndarray, weights: np.ndarray | None = None, *,
@@ -230,6 +236,24 @@ class InverseMaps:
         mse = self.loss(X, Y, w)
         return mse, time.perf_counter() - t0
 
+    def set_config(self, config: MapConfig) -> None:
+        """Take new training and run-time settings; the architecture must stay the same.
+
+        Raises:
+            ValueError: if hidden size or activations differ from the maps' own.
+        """
+        config.validate()
+        arch = ("hidden", "hidden_activation", "output_activation")
+        if any(getattr(config, a) != getattr(self.config, a) for a in arch):
+            raise ValueError(f"these maps have {', '.join(f'{a}={getattr(self.config, a)!r}' for a in arch)}; "
+                             f"settings with another architecture need new maps (babble again)")
+        if self._opt is not None and (config.learning_rate != self.config.learning_rate
+                                      or config.weight_decay != self.config.weight_decay):
+            for group in self._opt.param_groups:
+                group["lr"], group["weight_decay"] = config.learning_rate, config.weight_decay
+        self.config = config
+        self._refresh_numpy()
+
     def reset_weights(self) -> None:
         """Re-initialise the weights and the optimiser from the seed (the scaler is kept)."""
         mean, std, fitted = self.x_mean, self.x_std, self.fitted_scaler
@@ -258,6 +282,9 @@ class InverseMaps:
             self._np = {k: v.detach().numpy().astype(np.float64) for k, v in self.params.items()}
         self._np["inv_std"] = 1.0 / self.x_std
         self._np["mean"] = self.x_mean.copy()
+        span = np.where(np.isfinite(self.x_hi - self.x_lo), self.x_hi - self.x_lo, 0.0)
+        self._np["lo"] = self.x_lo - self.config.clip_margin * span
+        self._np["hi"] = self.x_hi + self.config.clip_margin * span
 
     def predict_batch(self, X: np.ndarray, clip: bool = True) -> np.ndarray:
         """Activations for many inputs: X (4, n, 6) -> (4, n, 3), clipped to 0..1 if ``clip``."""
@@ -276,7 +303,7 @@ class InverseMaps:
         """
         p = self._np
         if self.config.clip_inputs:
-            x = np.clip(x, self.x_lo, self.x_hi)
+            x = np.clip(x, p["lo"], p["hi"])
         xs = (x - p["mean"]) * p["inv_std"]
         hid = _np_act(self.config.hidden_activation, np.einsum("li,lih->lh", xs, p["w1"]) + p["b1"][:, 0])
         out = np.einsum("lh,lho->lo", hid, p["w2"]) + p["b2"][:, 0]

@@ -100,6 +100,7 @@ class LearnerConfig:
     start_blend: float = field(default=2.0, metadata={"doc": "blend from the starting pose into the task (s)",
                                                       "dynamic": True})
     clip_inputs: bool = field(default=True, metadata={"doc": "clip map inputs to their babbling range"})
+    clip_margin: float = field(default=0.0, metadata={"doc": "widen the clipping range by this fraction of its span"})
     # persistence
     checkpoint_dir: str = field(default="", metadata={"doc": "checkpoint folder ('' = none)"})
     resume: bool = field(default=False, metadata={"doc": "continue from the checkpoint in checkpoint_dir"})
@@ -112,7 +113,7 @@ class LearnerConfig:
     def maps(self) -> MapConfig:
         return MapConfig(self.hidden, self.hidden_activation, self.output_activation, self.learning_rate,
                          self.batch_size, self.epochs_babble, self.epochs_refine, self.max_steps_refine,
-                         self.weight_decay, self.train_threads, self.clip_inputs)
+                         self.weight_decay, self.train_threads, self.clip_inputs, self.clip_margin)
 
     def feedback_config(self) -> FeedbackConfig:
         return FeedbackConfig(self.feedback, self.kq, self.kq_i, self.measured_position, self.kp, self.kv,
@@ -217,6 +218,9 @@ class LearnerSession:
     def set_config(self, config: LearnerConfig) -> None:
         """Take new settings at run time (only the dynamic ones change behaviour mid-run)."""
         config.validate()
+        if self.maps is not None:
+            self.maps.set_config(config.maps())
+        self.dataset.limit_margin_rad = config.limit_margin
         self.config = config
 
     @property
@@ -421,6 +425,8 @@ class LearnerSession:
             raise ValueError(f"checkpoint {folder} is unreadable ({exc}); remove it or point checkpoint_dir "
                              f"elsewhere") from exc
         dataset.limit_margin_rad = self.config.limit_margin
+        if maps is not None:
+            maps.set_config(self.config.maps())
         if dataset.lag_ticks != self.config.lag_ticks or dataset.smoothing != self.config.smoothing():
             dataset.set_pairing(self.config.lag_ticks, self.config.smoothing())
         self.dataset, self.maps, self.outcomes = dataset, maps, outcomes

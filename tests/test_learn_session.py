@@ -1,0 +1,99 @@
+"""The learner's state machine in-process with the real MuJoCo plant and tension PI:
+phases on the robot's clock, checkpoints, determinism, refusals."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from g2p_learner.pipeline import InProcessRig
+from g2p_learner.session import BABBLE, IDLE, REFINE, LearnerConfig, LearnerSession, RequestError
+
+FAST = LearnerConfig(epochs_babble=3, epochs_refine=1, hidden=16)
+
+
+def _rig(seed: int = 0, **changes) -> InProcessRig:
+    return InProcessRig(dataclasses.replace(FAST, seed=seed, **changes), rest_s=0.2, log=lambda s: None)
+
+
+def test_babble_then_trials_on_the_robot_clock():
+    rig = _rig()
+    b = rig.babble(4.0, seed=1)
+    assert b.samples == 400 - 8 - 2 + 2 or b.samples > 380  # edges of the differentiator window
+    assert abs((b.end_s - b.start_s) - 3.99) < 1e-6  # 400 ticks of 10 ms
+    out = rig.refine(2, 2.0)
+    assert [o.trial for o in out] == [1, 2]
+    assert out[1].dataset_size > out[0].dataset_size > b.dataset_size
+    assert all(len(o.rmse) == 8 and o.samples == 200 for o in out)
+
+
+def test_modes_of_the_ticks():
+    rig = _rig()
+    s = rig.session
+    assert s.tick(0.0, np.zeros(8))[1] == IDLE
+    phase = s.begin_babble(0.045, seed=0)
+    modes = [s.tick(0.01 * k, np.zeros(8))[1] for k in range(1, 8)]
+    assert modes[:5] == [BABBLE] * 5 and modes[5:] == [IDLE, IDLE]
+    assert phase.done.is_set() and len(phase.log) == 5
+    with pytest.raises(RequestError, match="babble"):
+        s.begin_trial(1.0, lambda t: (np.zeros(8),) * 3, "trot")  # no maps yet
+
+
+def test_a_stale_tick_is_not_recorded():
+    s = LearnerSession(FAST, log=lambda m: None)
+    phase = s.begin_babble(1.0, seed=0)
+    s.tick(1.00, np.zeros(8))
+    s.tick(1.01, np.zeros(8))
+    _, mode, _, _ = s.tick(1.005, np.zeros(8))  # older than the last tick
+    assert mode == BABBLE and s.stale_ticks == 1 and len(phase.log) == 2
+
+
+def test_busy_and_bad_durations_are_refused():
+    s = LearnerSession(FAST, log=lambda m: None)
+    s.begin_babble(1.0, seed=0)
+    with pytest.raises(RequestError, match="busy"):
+        s.begin_babble(1.0, seed=0)
+    for d in (0.0, -1.0, float("inf"), 1e9):
+        with pytest.raises(RequestError):
+            LearnerSession(FAST, log=lambda m: None).begin_babble(d, seed=0)
+
+
+def test_same_seed_same_run_other_seed_other_run():
+    def run(seed):
+        rig = _rig(seed)
+        rig.babble(3.0, seed=seed)
+        o = rig.refine(1, 2.0)[0]
+        return o.rmse, rig.plant.read().position
+
+    a, b, c = run(3), run(3), run(4)
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+    assert not np.array_equal(a[1], c[1])
+
+
+def test_checkpoint_round_trip_gives_the_same_predictions_and_progress(tmp_path):
+    rig = _rig(checkpoint_dir=str(tmp_path / "ck"))
+    rig.babble(3.0, seed=2)
+    rig.refine(1, 2.0)
+    folder = rig.session.save_checkpoint()
+    assert sorted(p.name for p in folder.iterdir()) == ["dataset.npz", "maps.pt", "progress.json"]
+    back = LearnerSession(dataclasses.replace(FAST, checkpoint_dir=str(folder), resume=True), log=lambda m: None)
+    back.load_checkpoint()
+    X, _ = rig.session.dataset.arrays()
+    np.testing.assert_array_equal(back.maps.predict_batch(X), rig.session.maps.predict_batch(X))
+    assert back.trials_done == 1 and len(back.dataset) == len(rig.session.dataset)
+    assert back.outcomes[0].rmse == rig.session.outcomes[0].rmse
+    # A second save replaces the first atomically; a missing folder is a clear error.
+    rig.session.save_checkpoint()
+    assert not (tmp_path / "ck.tmp").exists() and not (tmp_path / "ck.old").exists()
+    with pytest.raises(FileNotFoundError, match="no learner checkpoint"):
+        LearnerSession(FAST, log=lambda m: None).load_checkpoint(tmp_path / "elsewhere")
+
+
+def test_refine_state_tick_publishes_desired_and_trial_number():
+    rig = _rig()
+    rig.babble(3.0, seed=0)
+    s = rig.session
+    s.begin_trial(1.0, rig.task.sample, "trot")
+    act, mode, trial, desired = s.tick(rig.plant.time_s, rig.plant.read().position)
+    assert mode == REFINE and trial == 1 and act.shape == (12,)
+    np.testing.assert_allclose(desired[0], rig.task.sample(0.0)[0])
