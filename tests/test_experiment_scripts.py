@@ -31,8 +31,8 @@ RESULT_FILES = ("bag/metadata.yaml", "maps/maps.pt", "summary.csv", "summary.txt
 
 def _start(script: str, args: list[str], tmp_path: Path, name: str) -> tuple[subprocess.Popen, Path, Path]:
     out_log, err_log = tmp_path / f"{name}.out", tmp_path / f"{name}.err"
-    env = {**os.environ, "G2P_LOCK_DIR": str(tmp_path / "locks")}
-    env.pop("ROS_DOMAIN_ID", None)  # the script picks its own
+    # The default lock folder, shared with every other run on this machine.
+    env = {k: v for k, v in os.environ.items() if k not in ("ROS_DOMAIN_ID", "G2P_LOCK_DIR")}
     proc = subprocess.Popen([str(REPO / "scripts" / script), *args], stdout=open(out_log, "w"),
                             stderr=open(err_log, "w"), stdin=subprocess.DEVNULL, env=env, cwd=tmp_path,
                             start_new_session=True)
@@ -213,8 +213,7 @@ def test_bad_arguments_fail_loudly(tmp_path, script):
     cases.append((["--no-setup", "--out", str(full)], "exists and is not empty"))
     for args, message in cases:
         t0 = time.monotonic()
-        res = subprocess.run([str(REPO / "scripts" / script), *args], capture_output=True, text=True, timeout=120,
-                             env={**os.environ, "G2P_LOCK_DIR": str(tmp_path / "locks")})
+        res = subprocess.run([str(REPO / "scripts" / script), *args], capture_output=True, text=True, timeout=120)
         assert res.returncode != 0, (args, res.stderr)
         assert message in res.stderr, (args, res.stderr)
         assert "Traceback" not in res.stderr

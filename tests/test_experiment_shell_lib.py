@@ -26,7 +26,8 @@ def _alive(pid: int) -> bool:
 
 
 def _bash(script: str, tmp_path: Path, **kw) -> subprocess.Popen:
-    env = {**os.environ, "G2P_LOCK_DIR": str(tmp_path / "locks"), "G2P_STOP_TIMEOUT_S": "3"}
+    # The default lock folder: domains taken here are then never used by a real run at once.
+    env = {**{k: v for k, v in os.environ.items() if k != "G2P_LOCK_DIR"}, "G2P_STOP_TIMEOUT_S": "3"}
     return subprocess.Popen(["bash", "-c", f"set -euo pipefail; source {LIB}; {script}"], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True, **kw)
 

@@ -111,8 +111,8 @@ class AdaptationSettings:
                 raise ExperimentError(f"adaptation.change.motor_strength needs {N_TENDONS} numbers (contract order)")
         if not 0 < self.max_load_share <= 1:
             raise ExperimentError(f"max_load_share must be in (0, 1], got {self.max_load_share}")
-        if self.changed_trials < max(self.recovery_within, 1) or self.restored_trials < 1:
-            raise ExperimentError("changed_trials must be >= recovery_within and restored_trials >= 1")
+        if self.changed_trials < 1 or self.restored_trials < 1:
+            raise ExperimentError("changed_trials and restored_trials must be >= 1")
         if not self.recovery_ratio >= 1:
             raise ExperimentError(f"recovery_ratio must be >= 1, got {self.recovery_ratio}")
 
@@ -360,6 +360,7 @@ def adaptation_verdict(report_dir: Path, settings: AdaptationSettings) -> tuple[
     # The trials on the changed plant are right after (0 refinements) then 1, 2, ... refinements.
     changed = [r for r in rows if r["what"].startswith("after ") or r["what"] == "right after the change"]
     recovered = None
+    trials: list[dict[str, str]] = []
     summary = Path(report_dir) / "summary.csv"
     if summary.is_file() and after:
         with open(summary) as fh:
@@ -372,6 +373,9 @@ def adaptation_verdict(report_dir: Path, settings: AdaptationSettings) -> tuple[
         recovered = next((i for i, r in enumerate(changed) if float(r["rmse_deg_mean"]) <= goal), None)
     ok_recover = recovered is not None and recovered <= settings.recovery_within
     when = "never" if recovered is None else f"after {recovered} refinement(s)"
+    n_changed = len(trials) if summary.is_file() and after else len(changed)
+    if recovered is None and n_changed <= settings.recovery_within:
+        when = f"not within the {max(n_changed - 1, 0)} refinement(s) run on the changed plant"
     lines.append(f"GOAL {'MET' if ok_recover else 'MISSED'}: back within {settings.recovery_ratio:g} x the "
                  f"pre-change RMSE ({goal:.2f} deg) {when}; goal: within {settings.recovery_within}")
     restored = by.get("original plant again, first trial")
