@@ -86,6 +86,8 @@ def test_node_started_with_ros2_run_answers_ros2_service_call(procs, demo_env):
     assert rc != 0 and "Failed to populate field: field 'duration' (float64) cannot take 'fast'" in err
     rc, out, _ = call("service", "call", "/demo/trigger", "std_srvs/srv/Trigger")
     assert "message='triggered 2'" in out  # the refused calls never reached the node
+    rc, _, err = call("service", "call", "/demo/trigger", "std_srvs/srv/Empty")
+    assert rc == 1 and "The service /demo/trigger is of type std_srvs/srv/Trigger, not std_srvs/srv/Empty" in err
 
 
 def test_topic_list_echo_pub_hz(procs, demo_env):

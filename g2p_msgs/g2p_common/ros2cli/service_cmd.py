@@ -5,8 +5,9 @@
   ``Failed to populate field: ...`` before anything is sent), prints
   ``waiting for service to become available...`` if it is not there yet and waits for it,
   then ``requester: making request: <request>`` and ``response:\\n<response>``; with ``-r``
-  repeats at RATE Hz until interrupted. A server that disappears while a call is pending
-  ends the command with an error instead of waiting forever.
+  repeats at RATE Hz until interrupted. A server that disappears while a call is pending, or
+  a service of another type under that name, ends the command with an error instead of a
+  wait forever (ros2cli would wait).
 """
 from __future__ import annotations
 
@@ -21,6 +22,8 @@ from g2p_common.ros2cli.interfaces import load_service, type_name
 
 # A server gone from the graph this long while our call is pending is taken as dead.
 SERVER_GONE_S = 3.0
+# Only servers of another type seen this long: the call would never be answered.
+TYPE_MISMATCH_S = 2.0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -84,8 +87,20 @@ def _call(args: argparse.Namespace) -> int:
         client = cli.node.create_client(srv, args.service_name)
         if not client.service_is_ready():
             _out("waiting for service to become available...")
+            wanted = type_name(srv)
+            mismatch_since: float | None = None
             while not client.wait_for_service(timeout_sec=0.2):
-                pass
+                # A server of another type never matches: say so instead of waiting forever.
+                # (The graph lists clients too, ours among them, hence "other than ours".)
+                others = [t for n, ts in cli.services(include_hidden=True) if n == client.srv_name
+                          for t in ts if t != wanted]
+                if not others:
+                    mismatch_since = None
+                elif mismatch_since is None:
+                    mismatch_since = time.monotonic()
+                elif time.monotonic() - mismatch_since > TYPE_MISMATCH_S:
+                    raise CliError(f"The service {client.srv_name} is of type {', '.join(others)}, not "
+                                   f"{wanted}: call it with that type")
         if stampers and args.use_sim_time:
             clock = cli.node.get_clock()
             cli.spin_until(lambda: clock.now().nanoseconds > 0, 5.0)
