@@ -36,6 +36,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -172,9 +174,11 @@ class RecorderNode(Node):
         self._start_wall = time.monotonic()
         self._last_status = (self._start_wall, 0)
         self._status_timer = None
-        self._discovery = self.create_timer(cfg.discovery_period, self._discover)
+        # Wall-clock timers: under sim time the node clock stands still until /clock comes.
+        steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        self._discovery = self.create_timer(cfg.discovery_period, self._discover, clock=steady)
         if cfg.status_period > 0:
-            self._status_timer = self.create_timer(cfg.status_period, self._log_status)
+            self._status_timer = self.create_timer(cfg.status_period, self._log_status, clock=steady)
         what = "all topics" if cfg.all_topics else ", ".join(cfg.topics) + (f" + /{cfg.regex}/" if cfg.regex else "")
         self.get_logger().info(f"recording {what} to {output} ({'sim' if self._sim_time else 'receive'} time)")
 

@@ -14,7 +14,8 @@ bag time (as ``ros2 bag play --clock``), and skips a ``/clock`` recorded in the 
 The bag is read once before playing to check it: a truncated or corrupt bag, a missing
 path, a topic of a type not installed here, a selection matching no topic: the node says why
 and exits non-zero without publishing anything. When playing is done (without ``loop``) the
-node exits with status 0; if a bag turns out corrupt while playing, it stops with status 1.
+node waits (at most 5 s) until reliable subscribers have acknowledged every message, then
+exits with status 0; if a bag turns out corrupt while playing, it stops with status 1.
 """
 from __future__ import annotations
 
@@ -24,6 +25,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.duration import Duration
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -38,6 +40,8 @@ from g2p_learner.bag_reader import Bag, BagError
 from g2p_learner.playback import PlaybackClock, play_qos, select_topics
 
 CLOCK_TOPIC = "/clock"
+ACK_TIMEOUT_S = 5.0
+"""Longest wait, when playing is done, for reliable subscribers to acknowledge every message."""
 
 
 @dataclass(frozen=True)
@@ -149,18 +153,25 @@ class ReplayNode(Node):
         self._expected = sum(meta.topic(t).message_count for t in topics)
         self._clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, 10) if cfg.clock else None
         self._play_clock: PlaybackClock | None = None
+        self._clock_lock = threading.Lock()
         if self._clock_pub is not None:
             self.create_timer(1.0 / cfg.clock_frequency, self._publish_clock)
         self.played = 0
         self.exit_status = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._play, name="replay", daemon=True)
-        self._thread.start()
+        # Start playing once the executor spins (playing may end, and shut down, at once).
+        self._starter = self.create_timer(0.001, self._start)
         self.get_logger().info(f"playing {self._expected} messages on {len(topics)} topics from {cfg.bag} "
                                f"at rate {cfg.rate:g}{' with /clock' if cfg.clock else ''}"
                                f"{' in a loop' if cfg.loop else ''}")
 
     # ------------------------------------------------------------------ playing
+    def _start(self) -> None:
+        self._starter.cancel()
+        if not self._thread.is_alive() and not self._stop.is_set():
+            self._thread.start()
+
     def _sleep_until(self, wall_s: float) -> bool:
         """Sleep until a monotonic time; False if asked to stop meanwhile."""
         while True:
@@ -204,6 +215,10 @@ class ReplayNode(Node):
                     self.played += 1
                 if not cfg.loop:
                     break
+            unacked = self._wait_for_acks(ACK_TIMEOUT_S)
+            if unacked:
+                self.get_logger().warning(f"{', '.join(unacked)}: not every subscriber acknowledged every message "
+                                          f"within {ACK_TIMEOUT_S:g} s")
             self.get_logger().info(f"done: played {self.played} messages")
         except BagError as exc:
             self.exit_status = 1
@@ -217,20 +232,32 @@ class ReplayNode(Node):
                 # Done: end the process (run_node's spin returns when the context shuts down).
                 self.context.try_shutdown()
 
+    def _wait_for_acks(self, timeout_s: float) -> list[str]:
+        """Before exiting, let reliable subscribers acknowledge what was sent; the topics that did not."""
+        deadline = time.monotonic() + timeout_s
+        late = []
+        for name, pub in self._players.items():
+            left = max(0.0, deadline - time.monotonic())
+            if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                late.append(name)
+        return late
+
     def _publish_clock(self) -> None:
         clock = self._play_clock
         if self._clock_pub is None or not self.context.ok():
             return
-        now_ns = clock.bag_time_ns(time.monotonic()) if clock is not None else self._start_ns
-        try:
-            self._clock_pub.publish(Clock(clock=ns_to_stamp(now_ns)))
-        except Exception:  # the context went down between the check and the publish
-            pass
+        with self._clock_lock:  # the timer and the player thread publish; keep /clock in order
+            now_ns = clock.bag_time_ns(time.monotonic()) if clock is not None else self._start_ns
+            try:
+                self._clock_pub.publish(Clock(clock=ns_to_stamp(now_ns)))
+            except Exception:  # the context went down between the check and the publish
+                pass
 
     def close(self) -> None:
         """Stop playing."""
         self._stop.set()
-        self._thread.join(5.0)
+        if self._thread.is_alive():
+            self._thread.join(5.0)
 
 
 def main(args: list[str] | None = None) -> int:
