@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import shutil
 import sys
 import time
 from collections import deque
@@ -133,6 +134,9 @@ class LineWriter:
 
     def show(self, line: str, key: tuple) -> None:
         if self.in_place:
+            # A line longer than the terminal would wrap and \r would no longer rewrite it.
+            columns = shutil.get_terminal_size((200, 24)).columns
+            line = line[: max(20, columns - 1)]
             pad = max(0, self._width - len(line))
             self.out.write("\r" + line + " " * pad)
             self._width = len(line)
