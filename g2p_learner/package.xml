@@ -13,6 +13,11 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <!-- the learner samples the task with trajectory_gen.cycle and ticks on quad_sim_driver's
+       events executor; the in-process pipeline and the oracle use the plant and the tension PI -->
+  <exec_depend>trajectory_gen</exec_depend>
+  <exec_depend>quad_sim_driver</exec_depend>
+  <exec_depend>quad_hw_bridge</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-torch</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>

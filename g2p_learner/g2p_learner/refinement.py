@@ -53,6 +53,8 @@ class FeedbackConfig:
         integral_limit: bound on |integral(e)| (rad s), against wind-up.
         velocity_cutoff_hz: low-pass corner of the causal velocity estimate of the measured angles.
         start_blend_s: time over which the reference blends from the starting pose into the task (s).
+        knee_gain: factor on kp, kv and ki at the knees (the distal joints carry less inertia, so the
+            same acceleration gains give them a softer hold).
     """
 
     enabled: bool = True
@@ -66,9 +68,10 @@ class FeedbackConfig:
     integral_limit: float = 0.05
     velocity_cutoff_hz: float = 20.0
     start_blend_s: float = 2.0
+    knee_gain: float = 1.0
 
     def validate(self) -> None:
-        for name in ("kq", "kq_i", "kp", "kv", "kp_vel", "ki", "integral_limit"):
+        for name in ("kq", "kq_i", "kp", "kv", "kp_vel", "ki", "integral_limit", "knee_gain"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"feedback {name} must be finite and >= 0, got {v}")
@@ -143,6 +146,8 @@ class TrialController:
         self._diff = CausalDifferentiator(N_JOINTS, self.dt_s, min(feedback.velocity_cutoff_hz, 0.45 / self.dt_s))
         self._integral = np.zeros(N_JOINTS)
         self._offset: np.ndarray | None = None
+        self._gain = np.ones(N_JOINTS)
+        self._gain[_JOINT_IDX[:, 1]] = feedback.knee_gain
 
     def reference(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The task's (q, q', q'') at ``t_s`` plus the fading start offset."""
@@ -184,7 +189,7 @@ class TrialController:
                 q_in = q_meas + (ahead[0] - ref_now[0])
             q_in = q_in + self.fb.kq * e + self.fb.kq_i * self._integral
             v_in += self.fb.kp_vel * e
-            a_in += self.fb.kv * ev + self.fb.kp * e + self.fb.ki * self._integral
+            a_in += self._gain * (self.fb.kv * ev + self.fb.kp * e + self.fb.ki * self._integral)
         x = map_inputs(q_in, v_in, a_in)
         assert x.shape == (N_LEGS, N_INPUTS)
         return activations_from_legs(self.maps.predict(x)), task_now

@@ -99,6 +99,7 @@ class LearnerConfig:
                                                               "dynamic": True})
     start_blend: float = field(default=2.0, metadata={"doc": "blend from the starting pose into the task (s)",
                                                       "dynamic": True})
+    knee_gain: float = field(default=1.0, metadata={"doc": "factor on kp, kv, ki at the knees", "dynamic": True})
     clip_inputs: bool = field(default=True, metadata={"doc": "clip map inputs to their babbling range"})
     clip_margin: float = field(default=0.0, metadata={"doc": "widen the clipping range by this fraction of its span"})
     # persistence
@@ -117,7 +118,8 @@ class LearnerConfig:
 
     def feedback_config(self) -> FeedbackConfig:
         return FeedbackConfig(self.feedback, self.kq, self.kq_i, self.measured_position, self.kp, self.kv,
-                              self.kp_vel, self.ki, self.integral_limit, self.velocity_cutoff_hz, self.start_blend)
+                              self.kp_vel, self.ki, self.integral_limit, self.velocity_cutoff_hz, self.start_blend,
+                              self.knee_gain)
 
     def smoothing(self) -> Smoothing:
         return Smoothing(self.smooth_window, self.smooth_order)
