@@ -207,3 +207,22 @@ def test_interrupted_commands_stop_cleanly(procs, demo_env):
     assert rc == 1 and "response:" not in out
     assert "The server of /demo/quit went away before answering" in err
 
+
+
+def test_with_the_project_trajectory_generator(procs):
+    """The project's own node, started and driven only through the fallback, by contract names."""
+    procs.start(fallback_cmd("run", "trajectory_gen", "trajectory_generator"), name="trajectory_generator",
+                env={"G2P_ROS2_FALLBACK": "1"})
+    rc, out, _ = call("topic", "echo", "/trajectory/cycle", "--once")
+    assert rc == 0, out
+    cycle = yaml.safe_load(out[: -len("---\n")])
+    assert cycle["joint_names"] == ["fl_hip", "fl_knee", "fr_hip", "fr_knee", "hl_hip", "hl_knee", "hr_hip", "hr_knee"]
+    # Sequences are cut after 128 elements with '...', as ros2cli's echo does.
+    assert len(cycle["points"]) == 129 and cycle["points"][-1] == "..."
+    assert len(cycle["points"][0]["positions"]) == 8
+    wait_listed(["topic", "list", "-t"], "/trajectory/cycle [trajectory_msgs/msg/JointTrajectory]")
+    assert call("param", "get", "/trajectory_generator", "task") == (0, "String value is: trot\n", "")
+    rc, _, err = call("param", "set", "/trajectory_generator", "period", "-1.0")
+    assert rc == 1 and err.startswith("Setting parameter failed: ")
+    assert call("param", "set", "/trajectory_generator", "period", "4.0")[:2] == (0, "Set parameter successful\n")
+    assert call("param", "get", "/trajectory_generator", "period")[1] == "Double value is: 4.0\n"

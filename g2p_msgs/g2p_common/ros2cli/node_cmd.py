@@ -20,7 +20,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
     with CliNode("node_list", use_sim_time=args.use_sim_time) as cli:
-        cli.spin_for(args.spin_time)
+        cli.spin_for_discovery(args.spin_time)
         names = sorted(cli.node_names(include_hidden=args.all))
     if args.count_nodes:
         print(len(names), flush=True)

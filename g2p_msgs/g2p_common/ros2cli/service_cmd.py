@@ -62,7 +62,7 @@ def _out(text: str) -> None:
 
 def _list(args: argparse.Namespace) -> int:
     with CliNode("service_list", use_sim_time=args.use_sim_time) as cli:
-        cli.spin_for(args.spin_time)
+        cli.spin_for_discovery(args.spin_time)
         services = cli.services(include_hidden=args.include_hidden_services)
     if args.count_services:
         _out(str(len(services)))

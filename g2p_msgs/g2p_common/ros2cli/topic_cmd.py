@@ -135,7 +135,7 @@ def _out(text: str, end: str = "\n") -> None:
 
 def _list(args: argparse.Namespace) -> int:
     with CliNode("topic_list", use_sim_time=args.use_sim_time) as cli:
-        cli.spin_for(args.spin_time)
+        cli.spin_for_discovery(args.spin_time)
         topics = cli.topics(include_hidden=args.include_hidden_topics)
     if args.count_topics:
         _out(str(len(topics)))
