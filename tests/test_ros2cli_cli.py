@@ -224,3 +224,16 @@ def test_setup_writes_a_wrapper_that_runs_the_fallback():
     result = __import__("subprocess").run([str(wrapper), "--help"], capture_output=True, text=True, timeout=60,
                                           env=fallback_env())
     assert result.returncode == 0 and "fallback" in result.stdout
+
+
+@pytest.mark.parametrize(("args", "expected"), [
+    (["service", "call", "x y", "std_srvs/srv/Trigger"], "ros2 service: Invalid service name"),
+    (["topic", "pub", "--once", "1abc", "std_msgs/msg/String"], "ros2 topic: Invalid topic name"),
+    (["topic", "pub", "--once", "-n", "a b", "/x", "std_msgs/msg/String"], "ros2 topic: Invalid node name"),
+    (["topic", "echo", "/a b", "std_msgs/msg/String", "--once"], "ros2 topic: topic name '/a b' is invalid"),
+    (["service", "call", "/x", "std_srvs/srv/Trigger", "-r", "0"], "rate must be greater than zero"),
+])
+def test_bad_names_and_values_are_errors_not_tracebacks(ros_domain, args, expected):
+    result = ros2(*args)
+    assert result.returncode == 1
+    assert expected in result.stderr and "Traceback" not in result.stderr

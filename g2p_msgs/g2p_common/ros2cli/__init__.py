@@ -179,6 +179,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"ros2 {name}: {exc}", file=sys.stderr)
         return EXIT_FAILURE
+    except Exception as exc:
+        # rclpy's own refusals of user input (an invalid topic, service or node name, ...).
+        if type(exc).__module__ != "rclpy.exceptions" or os.environ.get(DEBUG_ENV):
+            raise
+        print(f"ros2 {name}: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
 
 
 def _silence_stdout() -> None:
