@@ -18,6 +18,7 @@ adaptation:
   recovery_ratio: 1.5    # goal: back within this factor of the pre-change RMSE ...
   recovery_within: 5     # ... within this many refinements on the changed plant
   forget_tolerance: 0.1  # goal: original plant afterwards no worse than before (+10 % noise)
-  # Learner parameters for the whole run (lifelong learning is the learner's design; these
-  # are passed as -p overrides). Empty: the learner's defaults.
-  learner: {}
+  # Learner parameters for the whole run, passed as -p overrides. Lifelong learning is the
+  # learner's design: its recency weighting of segments (see g2p_learner/dataset.py).
+  learner:
+    weighting: recency
