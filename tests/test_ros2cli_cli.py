@@ -68,8 +68,10 @@ def test_bag_is_a_lazy_import_of_the_recording_module():
         assert "ros2 bag: not available: module g2p_learner.bag_cli is not installed" in result.stderr
         assert "Traceback" not in result.stderr
     else:
-        # The recording work has landed: the command line reaches its main(argv).
-        assert "is not installed" not in result.stderr
+        # The recording work has landed: the command line reaches its main(argv), which
+        # refuses the missing bag its own way.
+        assert result.returncode != 0
+        assert "is not installed" not in result.stderr and "Traceback" not in result.stderr
     # The other commands do not depend on it.
     assert ros2("topic", "--help").returncode == 0
 
