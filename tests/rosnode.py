@@ -50,14 +50,15 @@ class TestNode:
         rclpy.try_shutdown(context=self.context)
 
     def collect(self, topic: str, msg_type: Any, n: int, timeout_s: float, qos: Any = 10) -> list:
-        """Subscribe, wait for ``n`` messages (or the timeout), return what arrived."""
+        """Subscribe, wait for ``n`` messages (or the timeout), return at most ``n`` of them."""
         got: list = []
         sub = self.node.create_subscription(msg_type, topic, got.append, qos)
         deadline = time.monotonic() + timeout_s
         while len(got) < n and time.monotonic() < deadline:
             time.sleep(0.01)
         self.node.destroy_subscription(sub)
-        return list(got)
+        # A message may land between the length check and the unsubscribe.
+        return list(got[:n])
 
     def call(self, srv_type: Any, name: str, request: Any, timeout_s: float) -> Any:
         """Call a service, waiting for it to appear; raise TimeoutError if it does not answer."""
