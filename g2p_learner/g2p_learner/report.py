@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import math
 import struct
 import sys
@@ -329,6 +330,8 @@ class TrialEval:
     rmse_rad: np.ndarray
     n_unmatched: int
     """Desired ticks in the trial without a measured tick of the same stamp."""
+    expected_last_half: int = 0
+    """Ticks the last half should hold at the control rate (0 if the rate is unknown)."""
     phase: int = 0
 
     @property
@@ -370,7 +373,8 @@ def evaluate_trial(run: Run, rec: TrialRecord) -> TrialEval:
     err = qd[last] - qm[last]
     rmse = np.sqrt(np.mean(err * err, axis=0))
     t_s = (stamps_m - rec.start_ns) / NS
-    return TrialEval(rec, t_s, qd, qm, last, rmse, int(np.count_nonzero(~matched)))
+    expected = round((rec.end_ns - threshold_ns) / dt_ns) + 1 if dt_ns > 0 else 0
+    return TrialEval(rec, t_s, qd, qm, last, rmse, int(np.count_nonzero(~matched)), expected)
 
 
 @dataclass(frozen=True)
@@ -485,6 +489,7 @@ def summary_rows(trials: Sequence[TrialEval], phases: Sequence[PlantPhase]) -> l
             "start_s": f"{r.start_ns / NS:.3f}",
             "end_s": f"{r.end_ns / NS:.3f}",
             "ticks_last_half": int(np.count_nonzero(ev.last_half)),
+            "ticks_expected": ev.expected_last_half,
         }
         for j, name in enumerate(JOINT_NAMES):
             row[f"rmse_deg_{name}"] = f"{ev.rmse_deg[j]:.4f}"
@@ -591,8 +596,7 @@ def make_report(bag: Path, out: Path, segment_lengths_m: tuple[float, float] | N
     evals = []
     for rec, ph in zip(run.trials, trial_phase, strict=True):
         ev = evaluate_trial(run, rec)
-        evals.append(TrialEval(ev.record, ev.t_s, ev.q_desired, ev.q_measured, ev.last_half, ev.rmse_rad,
-                               ev.n_unmatched, ph))
+        evals.append(dataclasses.replace(ev, phase=ph))
     agree = all(bool(np.all(np.abs(ev.rmse_deg - ev.reported_deg) <= tolerance_deg + rel_tolerance * ev.reported_deg))
                 for ev in evals)
     lengths = segment_lengths_m or default_segment_lengths()
@@ -751,10 +755,11 @@ def joint_tracking(ev: TrialEval, path: Path) -> Path:
                 ax.set_ylabel("angle (deg)")
     for ax in axes[-1]:
         ax.set_xlabel("time in the trial (s)")
-    axes[0, 1].legend(loc="upper right", frameon=False, ncol=2)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=2, frameon=False, bbox_to_anchor=(0.5, -0.005))
     fig.suptitle(f"Trial {ev.record.trial} ({_refinements_label(ev.record.trial - 1)}): joint angles and targets; "
                  f"mean RMSE {float(np.mean(ev.rmse_deg)):.2f} deg over the shaded last half", fontsize=8)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.03, 1, 1))
     return _save(fig, path)
 
 
@@ -820,9 +825,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"[report] wrote {', '.join(sorted(p.name for p in rep.files.values()))} to {out}", file=sys.stderr)
     if not rep.agree:
         worst = max(rep.trials, key=lambda e: e.max_diff_deg)
+        held = int(np.count_nonzero(worst.last_half))
         print(f"[report] ERROR: the RMSE recomputed from the bag disagrees with the learner's (worst: trial "
-              f"{worst.record.trial}, {worst.max_diff_deg:.3f} deg > {rep.tolerance_deg} deg + 2%): "
-              f"were messages dropped while recording?", file=sys.stderr)
+              f"{worst.record.trial}, {worst.max_diff_deg:.3f} deg > {rep.tolerance_deg} deg + 2%; the bag holds "
+              f"{held} of the {worst.expected_last_half} ticks of its last half): the bag lost messages while "
+              f"recording (see the recorder's log); the summary uses what the bag holds", file=sys.stderr)
         return 3
     return 0
 

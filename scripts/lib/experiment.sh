@@ -208,6 +208,9 @@ g2p_exp_finish() {
   g2p_say "writing the report from the bag"
   local rc=0
   python -m g2p_learner.report "$G2P_OUT/bag" --out "$G2P_OUT" || rc=$?
+  if [ "$rc" = 3 ]; then
+    g2p_die "the bag does not hold every tick the learner scored (see above and $G2P_LOG_DIR/recorder.log); the summary and figures are written from what it holds"
+  fi
   [ "$rc" = 0 ] || g2p_die "the report tool failed (status $rc; see above)"
   local f missing=()
   for f in bag/metadata.yaml maps/maps.pt summary.csv summary.txt fig3_foot_paths.png fig4_rmse_boxplot.png \
