@@ -26,6 +26,7 @@ setup(
             "learner = g2p_learner.learner_node:main",
             "recorder = g2p_learner.recorder_node:main",
             "replay = g2p_learner.replay_node:main",
+            "g2p_train_offline = g2p_learner.offline_train:main",
             "report = g2p_learner.report:main",
         ],
     },

@@ -45,6 +45,9 @@ def _recorder(procs, out: Path, *params: str):
 
 def _wait_subscribed(pubs, timeout_s: float = 30.0) -> None:
     wait_for(lambda: all(p.get_subscription_count() > 0 for p in pubs), timeout_s, "the recorder to subscribe")
+    # The publisher sees the subscription before the recorder's side of the match is complete;
+    # a volatile message sent in between is not delivered. Let discovery settle.
+    time.sleep(1.0)
 
 
 def _contract_messages(i: int) -> dict[str, object]:

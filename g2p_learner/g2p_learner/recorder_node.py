@@ -2,9 +2,15 @@
 
     ros2 run g2p_learner recorder --ros-args -p output:=runs/bag1 [-p topics:="[/a, /b]"] [-p all_topics:=true]
 
-Like ``ros2 bag record``: it polls the graph every ``discovery_period`` s and subscribes to
-each selected topic once a publisher of it is seen, with that publisher's reliability and
-durability (a latched topic is received as latched) and a deep history (``queue_depth``).
+The contract's topics (and ``/parameter_events``) are subscribed to at start, with the types
+and QoS the contract fixes (``g2p_common.qos``), as every node of the graph does: the recorder
+is then matched with a publisher as early as they are and records from the first tick, even
+in lockstep, where the graph does not wait for it. Any other selected topic is found as
+``ros2 bag record`` finds it: the graph is polled every ``discovery_period`` s and the topic
+subscribed to once a publisher is seen, with that publisher's reliability and durability (a
+latched topic is received as latched). Every subscription has a deep history
+(``queue_depth``); a topic's ``offered_qos_profiles`` are its publishers' when its first
+message comes.
 Messages are taken as serialized bytes (``raw=True``: no deserialization) and handed to a
 :class:`g2p_learner.bag_writer.BagWriter`, whose own thread writes the chunks, so a callback
 never waits for the disk. A callback drains every subscription that has messages waiting,
@@ -43,6 +49,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from g2p_common import qos
 from g2p_common.node_main import run_node
 from g2p_common.params import ParamBinder
 from g2p_learner import bag_format, msg_defs
@@ -54,6 +61,21 @@ CONTRACT_TOPICS = (
 )
 DEFAULT_TOPICS = (*CONTRACT_TOPICS, "/parameter_events")
 """The contract's topics, plus /parameter_events (run-time plant changes, for the report)."""
+
+_PARAMETER_EVENTS_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                                   durability=DurabilityPolicy.VOLATILE)
+CONTRACT_QOS: dict[str, tuple[str, QoSProfile]] = {
+    "/quad/joint_states": ("sensor_msgs/msg/JointState", qos.CONTROL),
+    "/quad/tendon_state": ("g2p_msgs/msg/TendonState", qos.CONTROL),
+    "/quad/activation": ("g2p_msgs/msg/Activation", qos.CONTROL),
+    "/quad/motor_command": ("g2p_msgs/msg/MotorCommand", qos.CONTROL),
+    "/trajectory/cycle": ("trajectory_msgs/msg/JointTrajectory", qos.LATCHED),
+    "/g2p/desired": ("g2p_msgs/msg/QuadKinematics", qos.CONTROL),
+    "/g2p/trial_result": ("g2p_msgs/msg/TrialResult", qos.EVENTS),
+    "/clock": ("rosgraph_msgs/msg/Clock", qos.CONTROL),
+    "/parameter_events": ("rcl_interfaces/msg/ParameterEvent", _PARAMETER_EVENTS_QOS),
+}
+"""Type and QoS of the topics the recorder subscribes to at start (the contract fixes them)."""
 
 
 @dataclass(frozen=True)
@@ -127,8 +149,11 @@ class _Topic:
     """A recorded topic: its subscription and its loss counters."""
 
     name: str
+    type_name: str
     cls: Any
+    qos: QoSProfile
     sub: Any = None
+    registered: bool = False
     single_publisher: bool = True
     last_seq: int = 0
     seq_gaps: int = 0
@@ -176,6 +201,9 @@ class RecorderNode(Node):
         self._status_timer = None
         # Wall-clock timers: under sim time the node clock stands still until /clock comes.
         steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        for name in cfg.topics:
+            if name in CONTRACT_QOS and self._wanted(name):
+                self._subscribe_contract(name)
         self._discovery = self.create_timer(cfg.discovery_period, self._discover, clock=steady)
         if cfg.status_period > 0:
             self._status_timer = self.create_timer(cfg.status_period, self._log_status, clock=steady)
@@ -195,7 +223,11 @@ class RecorderNode(Node):
         for name, types in self.get_topic_names_and_types():
             known = self._topics.get(name)
             if known is not None:
-                known.single_publisher = self.count_publishers(name) == 1
+                known.single_publisher = self.count_publishers(name) <= 1
+                if known.type_name not in types and name not in self._refused:
+                    self._refused.add(name)
+                    self.get_logger().warning(f"{name} is published as {', '.join(types)}; recording it as "
+                                              f"{known.type_name} (the contract's type) only")
                 continue
             if name in self._refused or not self._wanted(name):
                 continue
@@ -212,23 +244,37 @@ class RecorderNode(Node):
         self.get_logger().warning(f"not recording {name}: {why}")
 
     def _subscribe(self, name: str, type_name: str, publishers: list) -> None:
-        try:
-            cls = msg_defs.import_message_type(type_name)
-            definition = msg_defs.message_definition(type_name)
-        except msg_defs.UnknownTypeError as exc:
-            self._refuse(name, f"unknown message type: {exc}")
-            return
+        """Subscribe to a discovered topic with its publishers' reliability and durability."""
         profiles = [p.qos_profile for p in publishers]
         reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in profiles)
         latched = all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in profiles)
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.config.queue_depth,
-                         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
-        hashes = {str(p.topic_type_hash) for p in publishers} - {"INVALID"}
-        type_hash = hashes.pop() if len(hashes) == 1 else ""
-        self.writer.add_topic(name, type_name, [offered_qos(p) for p in profiles], type_hash=type_hash,
-                              definition=definition)
-        topic = _Topic(name=name, cls=cls, single_publisher=len(publishers) == 1)
+        self._create(name, type_name, reliable, latched, publishers)
+
+    def _subscribe_contract(self, name: str) -> None:
+        """Subscribe at start to a topic of the contract, with the contract's type and QoS.
+
+        The graph's nodes do the same, so the recorder is matched with a publisher as early
+        as they are, and records from the first tick even in lockstep (where the graph does
+        not wait for the recorder).
+        """
+        type_name, profile = CONTRACT_QOS[name]
+        self._create(name, type_name, profile.reliability == ReliabilityPolicy.RELIABLE,
+                     profile.durability == DurabilityPolicy.TRANSIENT_LOCAL, None)
+
+    def _create(self, name: str, type_name: str, reliable: bool, latched: bool, publishers: list | None) -> None:
+        try:
+            cls = msg_defs.import_message_type(type_name)
+            msg_defs.message_definition(type_name)
+        except msg_defs.UnknownTypeError as exc:
+            self._refuse(name, f"unknown message type: {exc}")
+            return
+        profile = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=self.config.queue_depth,
+            reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+        topic = _Topic(name=name, type_name=type_name, cls=cls, qos=profile)
+        if publishers is not None:
+            self._register(topic, publishers)
 
         def on_message(data: bytes, info: dict) -> None:
             self._record(topic, data, info)
@@ -239,15 +285,27 @@ class RecorderNode(Node):
 
         events = SubscriptionEventCallbacks(message_lost=on_lost)
         try:
-            topic.sub = self.create_subscription(cls, name, on_message, qos, raw=True, event_callbacks=events)
+            topic.sub = self.create_subscription(cls, name, on_message, profile, raw=True, event_callbacks=events)
         except Exception:  # a middleware without the message-lost event: record without it
-            topic.sub = self.create_subscription(cls, name, on_message, qos, raw=True)
+            topic.sub = self.create_subscription(cls, name, on_message, profile, raw=True)
         self._topics[name] = topic
         self.get_logger().info(f"subscribed to {name} [{type_name}] "
                                f"({'reliable' if reliable else 'best effort'}{', latched' if latched else ''})")
 
+    def _register(self, topic: _Topic, publishers: list | None = None) -> None:
+        """Declare the topic to the bag, with the QoS its publishers offer (looked up if not given)."""
+        if publishers is None:
+            publishers = self.get_publishers_info_by_topic(topic.name)
+        profiles = [offered_qos(p.qos_profile) for p in publishers] or [offered_qos(topic.qos)]
+        hashes = {str(p.topic_type_hash) for p in publishers} - {"INVALID"}
+        self.writer.add_topic(topic.name, topic.type_name, profiles, type_hash=hashes.pop() if len(hashes) == 1 else "")
+        topic.single_publisher = len(publishers) <= 1
+        topic.registered = True
+
     # ------------------------------------------------------------------ messages
     def _record(self, topic: _Topic, data: bytes, info: dict) -> None:
+        if not topic.registered:
+            self._register(topic)  # a contract topic's first message: its publishers are known now
         topic.received += 1
         seq = info.get("publication_sequence_number", 0)
         if seq:

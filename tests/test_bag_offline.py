@@ -1,0 +1,158 @@
+"""Offline training from a bag gives the live learner's maps: same data, same seed, same weights.
+
+A short live run over the real graph (sim_driver in lockstep, trajectory_generator,
+tension_controller, learner with checkpoints, recorder) babbles and refines twice; the
+offline trainer then learns from the bag alone and must end with the live checkpoint's maps,
+weight for weight, and the same data set; continuing from an offline checkpoint of the first
+part of the bag must end in the same place. Bad input gets one clear line and status 1.
+"""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from conftest import REPO
+from rosnode import TestNode
+
+from g2p_learner.bag_reader import Bag
+from g2p_learner.bag_writer import BagWriter
+from g2p_learner.dataset import Dataset
+from g2p_learner.inverse_map import InverseMaps
+from g2p_msgs.srv import Babble, Refine
+
+PY = sys.executable
+CFG = REPO / "config"
+SIM = ["-p", "use_sim_time:=true"]
+SEED = 3
+
+
+def _offline(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([PY, "-m", "g2p_learner.offline_train", *args], capture_output=True, text=True,
+                          timeout=600)
+
+
+def _same_maps(a: InverseMaps, b: InverseMaps) -> None:
+    sa, sb = a.state(), b.state()
+    for k in sa["params"]:
+        assert torch.equal(sa["params"][k], sb["params"][k]), f"weights {k} differ"
+    for k in ("x_mean", "x_std", "x_lo", "x_hi"):
+        assert torch.equal(sa[k], sb[k]), f"scaler {k} differs"
+    x = np.random.default_rng(0).normal(size=(50, 4, 6)) * a.x_std + a.x_mean
+    assert np.array_equal(np.stack([a.predict(xi) for xi in x]), np.stack([b.predict(xi) for xi in x]))
+
+
+def _same_data(a: Dataset, b: Dataset) -> None:
+    assert [(s.kind, s.index, len(s)) for s in a.segments] == [(s.kind, s.index, len(s)) for s in b.segments]
+    for sa, sb in zip(a.segments, b.segments, strict=True):
+        assert np.array_equal(sa.t_s, sb.t_s)
+        assert np.array_equal(sa.position, sb.position)
+        assert np.array_equal(sa.activation, sb.activation)
+    xa, ya = a.arrays()
+    xb, yb = b.arrays()
+    assert np.array_equal(xa, xb) and np.array_equal(ya, yb)
+
+
+def _copy_until(src: Path, dst: Path, until_log_ns: int) -> None:
+    """A bag holding the messages of ``src`` logged up to a time (as if recording had stopped there)."""
+    check = Bag(src).check()
+    w = BagWriter(dst)
+    for t in check.metadata.topics:
+        w.add_topic(t.name, t.type, t.offered_qos_profiles, t.type_description_hash)
+    for m in Bag(src).messages():
+        if m.log_time_ns <= until_log_ns:
+            w.write(m.topic, m.data, m.log_time_ns, m.publish_time_ns)
+    w.close()
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_offline_training_from_the_bag_gives_the_live_maps(procs, tmp_path):
+    bag, ck = tmp_path / "bag", tmp_path / "live_ck"
+    rec = procs.start([PY, "-m", "g2p_learner.recorder_node", "--ros-args", "--params-file",
+                       str(CFG / "recorder.yaml"), *SIM, "-p", f"output:={bag}"], name="recorder")
+    driver = procs.start([PY, "-m", "quad_sim_driver.sim_driver_node", "--ros-args", "--params-file",
+                          str(CFG / "sim_driver.yaml"), "-p", f"seed:={SEED}"], name="sim_driver")
+    graph = [
+        procs.start([PY, "-m", "trajectory_gen.trajectory_node", "--ros-args", "--params-file",
+                     str(CFG / "trajectory_generator.yaml"), *SIM], name="trajectory_generator"),
+        procs.start([PY, "-m", "quad_hw_bridge.tension_controller_node", "--ros-args", "--params-file",
+                     str(CFG / "tension_controller.yaml"), *SIM], name="tension_controller"),
+        procs.start([PY, "-m", "g2p_learner.learner_node", "--ros-args", "--params-file", str(CFG / "learner.yaml"),
+                     *SIM, "-p", f"seed:={SEED}", "-p", f"checkpoint_dir:={ck}"], name="learner"),
+    ]
+    with TestNode("offline_probe") as tn:
+        b = tn.call(Babble, "/g2p/babble", Babble.Request(duration=25.0, seed=SEED), timeout_s=600)
+        assert b.success, b.message
+        r = tn.call(Refine, "/g2p/refine", Refine.Request(trials=2, trial_duration=4.0), timeout_s=600)
+        assert r.success, r.message
+    for p in (driver, *graph):
+        procs.stop(p)
+    assert procs.stop(rec) == 0, procs.output(rec)
+    live_maps = InverseMaps.load(ck / "maps.pt")
+    live_data = Dataset.load(ck / "dataset.npz")
+
+    out = tmp_path / "offline"
+    res = _offline(str(bag), "--out", str(out), "--params-file", str(CFG / "learner.yaml"), "-p", f"seed:={SEED}",
+                   "--plain")
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "Traceback" not in res.stderr
+    _same_data(live_data, Dataset.load(out / "dataset.npz"))
+    _same_maps(live_maps, InverseMaps.load(out / "maps.pt"))
+    rows = [ln for ln in res.stdout.splitlines() if ln.startswith("trial")]
+    assert len(rows) == 2
+    for row, live in zip(rows, r.results, strict=True):
+        here_deg, live_deg = (float(v) for v in row.split("|")[-2:])
+        assert here_deg == pytest.approx(np.degrees(live.rmse_mean), abs=1e-3) == live_deg
+    assert "[offline] training" in res.stderr, "a progress line"
+
+    # Continue training: first the bag up to the end of trial 1, then the whole bag on top.
+    end_trial1 = next(m.log_time_ns for m in Bag(bag).messages(["/g2p/trial_result"]))
+    part = tmp_path / "part"
+    _copy_until(bag, part, end_trial1)
+    first = _offline(str(part), "--out", str(tmp_path / "ck1"), "-p", f"seed:={SEED}", "--plain")
+    assert first.returncode == 0, first.stdout + first.stderr
+    assert "trial 2" not in first.stdout
+    cont = _offline(str(bag), "--out", str(tmp_path / "ck2"), "--resume", str(tmp_path / "ck1"),
+                    "-p", f"seed:={SEED}", "--plain")
+    assert cont.returncode == 0, cont.stdout + cont.stderr
+    assert cont.stdout.count("already in the checkpoint") == 2  # babbling and trial 1
+    _same_data(live_data, Dataset.load(tmp_path / "ck2" / "dataset.npz"))
+    _same_maps(live_maps, InverseMaps.load(tmp_path / "ck2" / "maps.pt"))
+
+
+def test_offline_trainer_bad_input_gives_one_clear_line(tmp_path):
+    from bag_helpers import joint_state_cdr
+
+    from g2p_learner import bag_format
+
+    only_joints = tmp_path / "joints"
+    w = BagWriter(only_joints)
+    w.add_topic("/quad/joint_states", "sensor_msgs/msg/JointState", [bag_format.qos_dict(3, 0, 1, 2)])
+    for i in range(10):
+        w.write("/quad/joint_states", joint_state_cdr(i), 10**9 + i)
+    w.close()
+    exists = tmp_path / "exists"
+    exists.mkdir()
+    (exists / "keep.txt").write_text("mine")
+    cases = {
+        "missing bag": ([str(tmp_path / "nope"), "--out", str(tmp_path / "o1")], "no bag at"),
+        "no activations": ([str(only_joints), "--out", str(tmp_path / "o2")], "no /quad/activation"),
+        "output exists": ([str(only_joints), "--out", str(exists)], "exists already"),
+        "bad setting": ([str(only_joints), "--out", str(tmp_path / "o3"), "-p", "hidden:=many"], "hidden"),
+        "unknown setting": ([str(only_joints), "--out", str(tmp_path / "o4"), "-p", "nonsense:=1"],
+                            "unknown learner setting"),
+        "bad params file": ([str(only_joints), "--out", str(tmp_path / "o5"), "--params-file",
+                             str(tmp_path / "none.yaml")], "cannot read the parameter file"),
+    }
+    for what, (args, text) in cases.items():
+        r = _offline(*args)
+        assert r.returncode == 1, (what, r.stdout, r.stderr)
+        errors = [ln for ln in r.stderr.splitlines() if ln.startswith("[ERROR]")]
+        assert len(errors) == 1 and text in errors[0], (what, r.stderr)
+        assert "Traceback" not in r.stderr, what
+    assert [p.name for p in exists.iterdir()] == ["keep.txt"]
+    assert _offline("--out").returncode == 2
