@@ -83,39 +83,23 @@ def _call(node, srv_type, name: str, request, timeout_s: float):
 
 
 def _oracle_rmse(args, plant_sets: dict, task_sets: dict) -> list[float]:
-    """One in-process trial per plant driven open loop by the inverse-dynamics oracle."""
+    """One in-process trial on the same plant settings driven open loop by the inverse-dynamics oracle."""
     import dataclasses
 
-    from g2p_learner.oracle import InverseDynamicsOracle
     from g2p_learner.pipeline import InProcessRig
-    from g2p_learner.refinement import rmse_last_half
     from g2p_learner.session import LearnerConfig
     from quad_sim_driver.plant import PlantConfig
     from trajectory_gen.tasks import make_task
 
     names = {"mass_scale": "mass_scale", "damping_scale": "damping_scale", "friction_scale": "friction_scale",
-             "motor_strength": "motor_strength", "command_delay": "command_delay_s", "seed": "seed"}
+             "motor_strength": "motor_strength", "command_delay": "command_delay_s"}
     plant = PlantConfig(seed=args.seed)
-    plant = dataclasses.replace(plant, **{names[k]: v for k, v in plant_sets.items() if k in names})
-    task = make_task(args.task, **task_sets)
-    rig = InProcessRig(LearnerConfig(), plant, task, log=lambda s: None)
-    oracle = InverseDynamicsOracle(rig.plant, task.sample, rig.tension.pi.config.pretension_n,
-                                   rig.tension.pi.config.max_tension_n)
-    rig.idle(1.0)
-    t0 = rig.plant.time_s
-    ts, qs, qd = [], [], []
-    for _ in range(round(args.trial_duration / rig.dt_s)):
-        st = rig.plant.read()
-        t = st.time_s - t0
-        act = oracle.activation(t)
-        rig.tension.set_tension(st.tension)
-        rig.tension.set_activation(act, st.time_s)
-        rig.plant.write(rig.tension.command(st.time_s))
-        rig.plant.step(rig.dt_s)
-        ts.append(t)
-        qs.append(st.position)
-        qd.append(task.sample(t)[0])
-    return rmse_last_half(np.array(ts), np.array(qd), np.array(qs), args.trial_duration).tolist()
+    changes = {names[k]: v for k, v in plant_sets.items() if k in names}
+    if "motor_strength" in changes:
+        changes["motor_strength"] = tuple(float(x) for x in changes["motor_strength"])
+    plant = dataclasses.replace(plant, **changes)
+    rig = InProcessRig(LearnerConfig(), plant, make_task(args.task, **task_sets), log=lambda s: None)
+    return rig.oracle_trial(args.trial_duration).tolist()
 
 
 def _value(text: str):

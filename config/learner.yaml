@@ -9,7 +9,7 @@ learner:
     trial_duration: 20.0  # default refinement trial length (s) (run time)
     control_rate: 100.0  # control tick rate of the driver (Hz)
     babble_low: 0.0  # smallest babbling activation (run time)
-    babble_high: 0.1  # largest babbling activation (run time)
+    babble_high: 0.2  # largest babbling activation (run time)
     babble_scale: [1.0, 1.0, 1.0]  # per-tendon factor on the babbling range (m0, m1, m2 of each leg, or 12 values) (run time)
     babble_hold: "uniform"  # hold distribution: uniform or exponential (run time)
     babble_hold_min: 0.05  # shortest hold (s) (run time)
@@ -22,12 +22,12 @@ learner:
     weighting: "uniform"  # sample weighting: uniform or recency (run time)
     weighting_half_life: 3.0  # recency half-life (segments) (run time)
     weighting_floor: 0.1  # recency weight floor (run time)
-    hidden: 32  # hidden neurons per leg map
+    hidden: 64  # hidden neurons per leg map
     hidden_activation: "tanh"  # tanh, sigmoid or relu
     output_activation: "linear"  # linear (clipped) or sigmoid
     learning_rate: 0.003  # Adam step size
     batch_size: 256  # mini-batch size
-    epochs_babble: 30  # epochs of the first training
+    epochs_babble: 60  # epochs of the first training
     epochs_refine: 5  # epochs of each retraining (run time)
     max_steps_refine: 2000  # cap on steps per retraining (0 = none) (run time)
     weight_decay: 0.0  # Adam weight decay
@@ -35,7 +35,7 @@ learner:
     feedback: true  # position-error feedback in trials (run time)
     kq: 0.0  # position error -> position input (run time)
     kq_i: 0.0  # integral of position error -> position input (1/s) (run time)
-    measured_position: false  # feedback: measured angles as the maps' position input (computed-torque style) (run time)
+    measured_position: true  # feedback: measured angles as the maps' position input (computed-torque style) (run time)
     kp: 400.0  # position error -> acceleration (1/s^2) (run time)
     kv: 40.0  # velocity error -> acceleration (1/s) (run time)
     kp_vel: 0.0  # position error -> velocity (1/s) (run time)
@@ -46,6 +46,7 @@ learner:
     knee_gain: 1.0  # factor on kp, kv, ki at the knees (run time)
     clip_inputs: true  # clip map inputs to their babbling range
     clip_margin: 0.0  # widen the clipping range by this fraction of its span
+    clip_quantile: 0.01  # the clipping range spans these quantiles of the babbling inputs (0 = min..max)
     checkpoint_dir: ""  # checkpoint folder ('' = none)
     resume: false  # continue from the checkpoint in checkpoint_dir
     stall_timeout: 30.0  # wall s without a joint state before a running babble/refine call gives up (run time)

@@ -50,6 +50,9 @@ class MapConfig:
             region the map was trained on).
         clip_margin: the clipping range is the babbling range widened on each side by this
             fraction of its span.
+        clip_quantile: the babbling range runs from this quantile to 1 - this quantile of the
+            babbling inputs (0 = from the smallest to the largest), so that the maps are not
+            asked where their data thin out.
     """
 
     hidden: int = 32
@@ -64,6 +67,7 @@ class MapConfig:
     threads: int = 1
     clip_inputs: bool = True
     clip_margin: float = 0.0
+    clip_quantile: float = 0.0
 
     def validate(self) -> None:
         """Raise ValueError with the reason for a setting that cannot work."""
@@ -80,6 +84,8 @@ class MapConfig:
         if self.epochs_babble < 1 or self.epochs_refine < 0:
             raise ValueError(f"epochs_babble must be >= 1 and epochs_refine >= 0, got "
                              f"{self.epochs_babble}, {self.epochs_refine}")
+        if not 0 <= self.clip_quantile < 0.5:
+            raise ValueError(f"clip_quantile must be in [0, 0.5), got {self.clip_quantile}")
         if not 0 <= self.clip_margin <= 10:
             raise ValueError(f"clip_margin must be in [0, 10], got {self.clip_margin}")
         if self.max_steps_refine < 0 or self.weight_decay < 0 or self.threads < 1:
@@ -162,7 +168,8 @@ class InverseMaps:
         self.x_std = np.where(std > 1e-9, std, 1.0)
         for li in range(N_LEGS):
             used = X[li][w[li] > 0] if np.any(w[li] > 0) else X[li]
-            self.x_lo[li], self.x_hi[li] = used.min(axis=0), used.max(axis=0)
+            qt = self.config.clip_quantile
+            self.x_lo[li], self.x_hi[li] = np.quantile(used, qt, axis=0), np.quantile(used, 1.0 - qt, axis=0)
         self.fitted_scaler = True
         self._refresh_numpy()
         self._refresh_numpy()

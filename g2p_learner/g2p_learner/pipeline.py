@@ -79,6 +79,31 @@ class InProcessRig:
         self._run_phase(phase)
         return self.session.finish_babble(phase)
 
+    def oracle_trial(self, duration_s: float) -> np.ndarray:
+        """One trial driven open loop by the inverse-dynamics oracle; returns the per-joint RMSE (rad).
+
+        The learner is not involved: for scale only (see :mod:`g2p_learner.oracle`).
+        """
+        from g2p_learner.oracle import InverseDynamicsOracle
+        from g2p_learner.refinement import rmse_last_half
+
+        pi = self.tension.pi.config
+        oracle = InverseDynamicsOracle(self.plant, self.task.sample, pi.pretension_n, pi.max_tension_n)
+        self.idle(self.rest_s)
+        t0 = self.plant.time_s
+        ts, qs, qd = [], [], []
+        for _ in range(round(duration_s / self.dt_s)):
+            state = self.plant.read()
+            t = state.time_s - t0
+            self.tension.set_tension(state.tension)
+            self.tension.set_activation(oracle.activation(t), state.time_s)
+            self.plant.write(self.tension.command(state.time_s))
+            self.plant.step(self.dt_s)
+            ts.append(t)
+            qs.append(state.position)
+            qd.append(self.task.sample(t)[0])
+        return rmse_last_half(np.array(ts), np.array(qd), np.array(qs), duration_s)
+
     def refine(self, trials: int, duration_s: float | None = None) -> list[TrialOutcome]:
         duration_s = duration_s or self.session.config.trial_duration
         out = []
@@ -106,6 +131,7 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--task", default="trot", help="trot or orbit")
     p.add_argument("--task-set", action="append", default=[], metavar="NAME=VALUE",
                    help="task parameter, e.g. --task-set amplitude=0.5,0.6 --task-set features=...")
+    p.add_argument("--oracle", action="store_true", help="also run one inverse-dynamics oracle trial (for scale)")
     p.add_argument("--json", default="", help="write the results to this file")
     return p.parse_args(argv)
 
@@ -150,15 +176,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     b = rig.babble(args.babble, args.seed)
     results = rig.refine(args.trials, args.trial_duration)
     wall = time.perf_counter() - t0
+    oracle = float(np.degrees(np.mean(rig.oracle_trial(args.trial_duration)))) if args.oracle else float("nan")
     rm = [np.degrees(o.rmse_mean) for o in results]
     last5 = float(np.median(rm[-5:])) if len(rm) >= 5 else float("nan")
     print(f"summary: first {rm[0]:.3f} deg, last {rm[-1]:.3f} deg, median of last 5 {last5:.3f} deg, "
-          f"babble loss {b.train_loss:.5f}, wall {wall:.1f} s, sim {rig.plant.time_s:.0f} s")
+          f"babble loss {b.train_loss:.5f}, wall {wall:.1f} s, sim {rig.plant.time_s:.0f} s, "
+          f"retrain {np.mean([o.train_seconds for o in results]):.2f} s mean"
+          + (f", oracle {oracle:.3f} deg" if args.oracle else ""))
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"learner": dataclasses.asdict(learner), "plant": dataclasses.asdict(plant),
                        "rmse_deg": rm, "babble_loss": b.train_loss,
-                       "train_s": [o.train_seconds for o in results], "wall_s": wall}, f, indent=1)
+                       "train_s": [o.train_seconds for o in results], "wall_s": wall, "oracle_deg": oracle},
+                      f, indent=1)
     return 0
 
 

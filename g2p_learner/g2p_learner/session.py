@@ -50,7 +50,7 @@ class LearnerConfig:
     control_rate: float = field(default=100.0, metadata={"doc": "control tick rate of the driver (Hz)"})
     # babbling
     babble_low: float = field(default=0.0, metadata={"doc": "smallest babbling activation", "dynamic": True})
-    babble_high: float = field(default=0.1, metadata={"doc": "largest babbling activation", "dynamic": True})
+    babble_high: float = field(default=0.2, metadata={"doc": "largest babbling activation", "dynamic": True})
     babble_scale: tuple[float, ...] = field(default=(1.0, 1.0, 1.0), metadata={
         "doc": "per-tendon factor on the babbling range (m0, m1, m2 of each leg, or 12 values)", "dynamic": True})
     babble_hold: str = field(default="uniform", metadata={"doc": "hold distribution: uniform or exponential",
@@ -70,12 +70,12 @@ class LearnerConfig:
                                                               "dynamic": True})
     weighting_floor: float = field(default=0.1, metadata={"doc": "recency weight floor", "dynamic": True})
     # maps
-    hidden: int = field(default=32, metadata={"doc": "hidden neurons per leg map"})
+    hidden: int = field(default=64, metadata={"doc": "hidden neurons per leg map"})
     hidden_activation: str = field(default="tanh", metadata={"doc": "tanh, sigmoid or relu"})
     output_activation: str = field(default="linear", metadata={"doc": "linear (clipped) or sigmoid"})
     learning_rate: float = field(default=3e-3, metadata={"doc": "Adam step size"})
     batch_size: int = field(default=256, metadata={"doc": "mini-batch size"})
-    epochs_babble: int = field(default=30, metadata={"doc": "epochs of the first training"})
+    epochs_babble: int = field(default=60, metadata={"doc": "epochs of the first training"})
     epochs_refine: int = field(default=5, metadata={"doc": "epochs of each retraining", "dynamic": True})
     max_steps_refine: int = field(default=2000, metadata={"doc": "cap on steps per retraining (0 = none)",
                                                           "dynamic": True})
@@ -86,7 +86,7 @@ class LearnerConfig:
     kq: float = field(default=0.0, metadata={"doc": "position error -> position input", "dynamic": True})
     kq_i: float = field(default=0.0, metadata={"doc": "integral of position error -> position input (1/s)",
                                                "dynamic": True})
-    measured_position: bool = field(default=False, metadata={
+    measured_position: bool = field(default=True, metadata={
         "doc": "feedback: measured angles as the maps' position input (computed-torque style)", "dynamic": True})
     kp: float = field(default=400.0, metadata={"doc": "position error -> acceleration (1/s^2)", "dynamic": True})
     kv: float = field(default=40.0, metadata={"doc": "velocity error -> acceleration (1/s)", "dynamic": True})
@@ -102,6 +102,8 @@ class LearnerConfig:
     knee_gain: float = field(default=1.0, metadata={"doc": "factor on kp, kv, ki at the knees", "dynamic": True})
     clip_inputs: bool = field(default=True, metadata={"doc": "clip map inputs to their babbling range"})
     clip_margin: float = field(default=0.0, metadata={"doc": "widen the clipping range by this fraction of its span"})
+    clip_quantile: float = field(default=0.01, metadata={
+        "doc": "the clipping range spans these quantiles of the babbling inputs (0 = min..max)"})
     # persistence
     checkpoint_dir: str = field(default="", metadata={"doc": "checkpoint folder ('' = none)"})
     resume: bool = field(default=False, metadata={"doc": "continue from the checkpoint in checkpoint_dir"})
@@ -114,7 +116,8 @@ class LearnerConfig:
     def maps(self) -> MapConfig:
         return MapConfig(self.hidden, self.hidden_activation, self.output_activation, self.learning_rate,
                          self.batch_size, self.epochs_babble, self.epochs_refine, self.max_steps_refine,
-                         self.weight_decay, self.train_threads, self.clip_inputs, self.clip_margin)
+                         self.weight_decay, self.train_threads, self.clip_inputs, self.clip_margin,
+                         self.clip_quantile)
 
     def feedback_config(self) -> FeedbackConfig:
         return FeedbackConfig(self.feedback, self.kq, self.kq_i, self.measured_position, self.kp, self.kv,
