@@ -378,3 +378,26 @@ def test_ros2_bag_record_info_play_through_the_fallback_cli(procs, tmp_path):
         assert play.wait(60) == 0, procs.output(play)
         wait_for(lambda: len(ls.act) >= 25, 10, "the played activations")
     assert ls.act == list(range(25)) and ls.js == []
+
+
+def test_recorder_counts_and_reports_messages_it_had_to_drop(procs, tmp_path):
+    out = tmp_path / "tiny_queue"
+    n = 3000
+    with TestNode("bag_publisher") as tn:
+        pub = tn.node.create_publisher(JointState, "/quad/joint_states", DEEP)
+        rec = _recorder(procs, out, "topics:=[/quad/joint_states]", "max_queue:=1")
+        _wait_subscribed([pub])
+        msg = _contract_messages(0)["/quad/joint_states"]
+        for _ in range(n):  # as fast as rclpy publishes: the writer queue of one message overflows
+            pub.publish(msg)
+        time.sleep(2.0)
+        assert procs.stop(rec) == 0, procs.output(rec)
+    meta = bag_format.read_metadata(out)
+    dropped = int(meta.custom_data["g2p_recorder_queue_dropped"])
+    lost = dropped + int(meta.custom_data["g2p_recorder_dds_lost"]) + int(
+        meta.custom_data["g2p_recorder_sequence_gaps"])
+    assert dropped > 0, "a one-message queue cannot take a burst"
+    assert meta.message_count + lost == n, "every message is either in the bag or counted as lost"
+    assert Bag(out).check().metadata.message_count == meta.message_count
+    log = procs.output(rec)
+    assert f"lost {lost} (queue {dropped}," in log
