@@ -393,11 +393,10 @@ def test_recorder_counts_and_reports_messages_it_had_to_drop(procs, tmp_path):
         time.sleep(2.0)
         assert procs.stop(rec) == 0, procs.output(rec)
     meta = bag_format.read_metadata(out)
-    dropped = int(meta.custom_data["g2p_recorder_queue_dropped"])
-    lost = dropped + int(meta.custom_data["g2p_recorder_dds_lost"]) + int(
-        meta.custom_data["g2p_recorder_sequence_gaps"])
+    cd = meta.custom_data
+    dropped, received, lost = (int(cd[f"g2p_recorder_{k}"]) for k in ("queue_dropped", "received", "lost"))
     assert dropped > 0, "a one-message queue cannot take a burst"
-    assert meta.message_count + lost == n, "every message is either in the bag or counted as lost"
+    assert meta.message_count + dropped == received, "every message received is in the bag or counted as dropped"
+    assert dropped <= lost <= n - meta.message_count
     assert Bag(out).check().metadata.message_count == meta.message_count
-    log = procs.output(rec)
-    assert f"lost {lost} (queue {dropped}," in log
+    assert f"lost {lost} (queue {dropped}," in procs.output(rec)

@@ -344,13 +344,21 @@ class RecorderNode(Node):
 
     # ------------------------------------------------------------------ reporting
     def counters(self) -> dict[str, int]:
-        """Messages received, written, and lost by cause, over all topics."""
+        """Messages received, written, and lost by cause, over all topics.
+
+        ``lost`` is what the queue dropped plus what never arrived; the middleware's
+        message-lost events and the sequence gaps see the same transport losses, so per topic
+        the larger of the two counts.
+        """
+        queue_dropped = self.writer.dropped
+        transport = sum(max(t.dds_lost, t.seq_gaps) for t in self._topics.values())
         return {
             "received": sum(t.received for t in self._topics.values()),
             "written": self.writer.written,
-            "queue_dropped": self.writer.dropped,
+            "queue_dropped": queue_dropped,
             "dds_lost": sum(t.dds_lost for t in self._topics.values()),
             "sequence_gaps": sum(t.seq_gaps for t in self._topics.values()),
+            "lost": queue_dropped + transport,
         }
 
     def _log_status(self) -> None:
@@ -360,7 +368,7 @@ class RecorderNode(Node):
         rate = (c["received"] - n0) / max(now - t0, 1e-9)
         self._last_status = (now, c["received"])
         self._publish_counters(c)
-        lost = c["queue_dropped"] + c["dds_lost"] + c["sequence_gaps"]
+        lost = c["lost"]
         line = (f"{c['received']} messages on {len(self._topics)} topics ({rate:.0f}/s), {c['written']} in the file, "
                 f"{lost} lost")
         if lost:
@@ -370,7 +378,7 @@ class RecorderNode(Node):
             self.get_logger().info(line)
 
     def _publish_counters(self, c: dict[str, int]) -> None:
-        for key in ("queue_dropped", "dds_lost", "sequence_gaps"):
+        for key in ("received", "queue_dropped", "dds_lost", "sequence_gaps", "lost"):
             self.writer.set_custom_data(f"g2p_recorder_{key}", str(c[key]))
 
     def close(self) -> None:
@@ -388,7 +396,7 @@ class RecorderNode(Node):
         self._publish_counters(c)
         summary = self.writer.close()
         never = [t for t in self.config.topics if t not in self._topics and t not in self._refused]
-        lost = c["queue_dropped"] + c["dds_lost"] + c["sequence_gaps"]
+        lost = c["lost"]
         text = (f"bag {summary.folder} closed: {summary.message_count} messages on {len(summary.per_topic)} topics, "
                 f"{summary.bytes / 1e6:.2f} MB, {summary.chunks} chunks; lost {lost} (queue {c['queue_dropped']}, "
                 f"DDS {c['dds_lost']}, sequence gaps {c['sequence_gaps']})")
