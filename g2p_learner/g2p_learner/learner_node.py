@@ -229,6 +229,7 @@ class LearnerNode(Node):
         except RequestError as exc:
             response.success, response.message = False, str(exc)
         finally:
+            self.session.release_hold()  # between calls the legs get zero activation
             self._srv_lock.release()
         self.get_logger().info(f"refine: {'ok' if response.success else 'stopped'}: {response.message}")
         return response
@@ -249,7 +250,7 @@ class LearnerNode(Node):
             raise RequestError("no task: nothing received on /trajectory/cycle; start the trajectory_generator")
         for k in range(n):
             sampler, kind = self._sampler, self._task_kind
-            phase = self.session.begin_trial(duration, sampler.sample, kind)
+            phase = self.session.begin_trial(duration, sampler.sample, kind, sampler.period_s)
             why = self._wait_phase(phase)
             if why:
                 response.success = False

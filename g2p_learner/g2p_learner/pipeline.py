@@ -108,13 +108,15 @@ class InProcessRig:
         duration_s = duration_s or self.session.config.trial_duration
         out = []
         for k in range(trials):
-            phase = self.session.begin_trial(duration_s, self.task.sample, self.kind)
+            phase = self.session.begin_trial(duration_s, self.task.sample, self.kind,
+                                             getattr(self.task, "period_s", None))
             self._run_phase(phase)
             o = self.session.finish_trial(phase)
             self.log(f"trial {k + 1}/{trials} (#{o.trial}): rmse {np.degrees(o.rmse_mean):.3f} deg "
                      f"(max joint {np.degrees(max(o.rmse)):.3f}), data {o.dataset_size}, "
                      f"loss {o.train_loss:.5f}, training {o.train_seconds:.2f} s")
             out.append(o)
+        self.session.release_hold()
         return out
 
 

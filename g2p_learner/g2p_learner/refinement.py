@@ -17,7 +17,12 @@ last half of the trial.
 A trial starts from wherever the legs rest. So that the first instants do not ask for a leap,
 the reference the controller follows starts at the measured pose and blends into the task
 over ``start_blend_s`` (a quintic blend of the initial offset, with its derivatives): it is
-the task's own path from then on, and only the last half of the trial is scored.
+the task's own path from then on, and only the last half of the trial is scored. After the
+trial's duration the reference blends, over ``end_blend_s``, from the task to its centre pose
+(the mean of one cycle), so that every trial ends, and the next one starts, from the same
+interior pose rather than wherever the cycle happened to be (see ``LearnerSession``: the legs
+are held there between the trials of one refine call). Those closing ticks are learned from
+but not scored.
 """
 from __future__ import annotations
 
@@ -53,6 +58,8 @@ class FeedbackConfig:
         integral_limit: bound on |integral(e)| (rad s), against wind-up.
         velocity_cutoff_hz: low-pass corner of the causal velocity estimate of the measured angles.
         start_blend_s: time over which the reference blends from the starting pose into the task (s).
+        end_blend_s: time over which the reference blends from the task to its centre pose after
+            the trial (s, 0 = none).
         knee_gain: factor on kp, kv and ki at the knees (the distal joints carry less inertia, so the
             same acceleration gains give them a softer hold).
     """
@@ -69,12 +76,15 @@ class FeedbackConfig:
     velocity_cutoff_hz: float = 20.0
     start_blend_s: float = 2.0
     knee_gain: float = 1.0
+    end_blend_s: float = 2.0
 
     def validate(self) -> None:
         for name in ("kq", "kq_i", "kp", "kv", "kp_vel", "ki", "integral_limit", "knee_gain"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"feedback {name} must be finite and >= 0, got {v}")
+        if not (np.isfinite(self.end_blend_s) and self.end_blend_s >= 0):
+            raise ValueError(f"end_blend_s must be >= 0, got {self.end_blend_s}")
         if not (np.isfinite(self.start_blend_s) and self.start_blend_s >= 0):
             raise ValueError(f"start_blend_s must be >= 0, got {self.start_blend_s}")
         if not self.velocity_cutoff_hz > 0:
@@ -136,7 +146,8 @@ class TrialController:
         lead_s: how far ahead the desired kinematics are fed to the maps (the pairing lag).
     """
 
-    def __init__(self, maps: InverseMaps, sample, feedback: FeedbackConfig, dt_s: float, lead_s: float) -> None:
+    def __init__(self, maps: InverseMaps, sample, feedback: FeedbackConfig, dt_s: float, lead_s: float,
+                 duration_s: float = float("inf"), period_s: float | None = None) -> None:
         feedback.validate()
         self.maps = maps
         self.sample = sample
@@ -146,11 +157,30 @@ class TrialController:
         self._diff = CausalDifferentiator(N_JOINTS, self.dt_s, min(feedback.velocity_cutoff_hz, 0.45 / self.dt_s))
         self._integral = np.zeros(N_JOINTS)
         self._offset: np.ndarray | None = None
+        self.duration_s = float(duration_s)
+        if period_s is not None and period_s > 0:
+            grid = np.linspace(0.0, period_s, 200, endpoint=False)
+            self.centre = np.asarray(sample(grid)[0]).mean(axis=0)
+        else:
+            self.centre = None
         self._gain = np.ones(N_JOINTS)
         self._gain[_JOINT_IDX[:, 1]] = feedback.knee_gain
 
     def reference(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The task's (q, q', q'') at ``t_s`` plus the fading start offset."""
+        """The task's (q, q', q'') at ``t_s`` plus the fading start offset (and the closing blend)."""
+        q, qd, qdd = self._start_reference(t_s)
+        Te = self.fb.end_blend_s
+        if self.centre is None or Te <= 0 or t_s <= self.duration_s:
+            return q, qd, qdd
+        s = min((t_s - self.duration_s) / Te, 1.0)
+        beta = s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+        dbeta = 30.0 * s * s * (1.0 - s) ** 2 / Te
+        ddbeta = 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / (Te * Te)
+        d = self.centre - q
+        return (q + beta * d, (1.0 - beta) * qd + dbeta * d,
+                (1.0 - beta) * qdd - 2.0 * dbeta * qd + ddbeta * d)
+
+    def _start_reference(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         q, qd, qdd = self.sample(t_s)
         T = self.fb.start_blend_s
         if self._offset is None or T <= 0 or t_s >= T:

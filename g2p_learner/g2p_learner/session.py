@@ -25,7 +25,7 @@ import numpy as np
 
 from g2p_common.names import N_JOINTS, N_TENDONS
 from g2p_learner.babbling import BabbleConfig, BabbleSchedule
-from g2p_learner.dataset import Dataset, Smoothing, Weighting
+from g2p_learner.dataset import Dataset, Segment, Smoothing, Weighting
 from g2p_learner.inverse_map import InverseMaps, MapConfig
 from g2p_learner.refinement import FeedbackConfig, TrialController, TrialLog
 
@@ -99,6 +99,9 @@ class LearnerConfig:
                                                               "dynamic": True})
     start_blend: float = field(default=2.0, metadata={"doc": "blend from the starting pose into the task (s)",
                                                       "dynamic": True})
+    end_blend: float = field(default=2.0, metadata={
+        "doc": "after a trial, blend to the task's centre pose over this long (s); held there between trials",
+        "dynamic": True})
     knee_gain: float = field(default=1.0, metadata={"doc": "factor on kp, kv, ki at the knees", "dynamic": True})
     clip_inputs: bool = field(default=True, metadata={"doc": "clip map inputs to their babbling range"})
     clip_margin: float = field(default=0.0, metadata={"doc": "widen the clipping range by this fraction of its span"})
@@ -122,7 +125,7 @@ class LearnerConfig:
     def feedback_config(self) -> FeedbackConfig:
         return FeedbackConfig(self.feedback, self.kq, self.kq_i, self.measured_position, self.kp, self.kv,
                               self.kp_vel, self.ki, self.integral_limit, self.velocity_cutoff_hz, self.start_blend,
-                              self.knee_gain)
+                              self.knee_gain, self.end_blend)
 
     def smoothing(self) -> Smoothing:
         return Smoothing(self.smooth_window, self.smooth_order)
@@ -191,6 +194,8 @@ class _Phase:
         self.kind = ""
         self.feedback = False
         self.log_last_elapsed = -1.0
+        self.closing = TrialLog()
+        self.closing_s = 0.0
         self.last_act = np.zeros(N_TENDONS)
 
 
@@ -218,6 +223,7 @@ class LearnerSession:
         self._phase: _Phase | None = None
         self.ticks = 0
         self.stale_ticks = 0
+        self.hold_activation: np.ndarray | None = None
 
     # ------------------------------------------------------------------ settings
     def set_config(self, config: LearnerConfig) -> None:
@@ -244,13 +250,17 @@ class LearnerSession:
             RequestError: for a non-positive or absurd duration, or while another phase runs.
         """
         check_duration(duration_s, "babble duration")
+        self.release_hold()
         phase = _Phase(BABBLE, float(duration_s))
         phase.babble = BabbleSchedule(N_TENDONS, self.config.babble(), int(seed))
         self._arm(phase)
         return phase
 
-    def begin_trial(self, duration_s: float, sample, kind: str) -> _Phase:
+    def begin_trial(self, duration_s: float, sample, kind: str, period_s: float | None = None) -> _Phase:
         """Arm a refinement trial following ``sample`` (t_s -> q, q', q'').
+
+        ``period_s`` (the task's period) gives the centre pose the trial closes on; without it
+        the trial ends at the task's last pose.
 
         Raises:
             RequestError: before any babbling, for a bad duration, or while another phase runs.
@@ -261,7 +271,9 @@ class LearnerSession:
         check_duration(duration_s, "trial duration")
         phase = _Phase(REFINE, float(duration_s))
         fb = self.config.feedback_config()
-        phase.controller = TrialController(self.maps, sample, fb, self.dt_s, self.config.lag_ticks * self.dt_s)
+        phase.controller = TrialController(self.maps, sample, fb, self.dt_s, self.config.lag_ticks * self.dt_s,
+                                           float(duration_s), period_s)
+        phase.closing_s = fb.end_blend_s if period_s else 0.0
         phase.kind = kind
         phase.feedback = fb.enabled
         self._arm(phase)
@@ -280,6 +292,13 @@ class LearnerSession:
                 self._phase = None
         phase.done.set()
 
+    def release_hold(self) -> None:
+        """Go back to zero activation in IDLE (called when a refine call ends)."""
+        self.hold_activation = None
+
+    def _idle(self) -> np.ndarray:
+        return np.zeros(N_TENDONS) if self.hold_activation is None else self.hold_activation.copy()
+
     # ------------------------------------------------------------------ the control tick
     def tick(self, t_s: float, q: np.ndarray) -> tuple[np.ndarray, int, int, tuple | None]:
         """Answer one control tick.
@@ -294,7 +313,7 @@ class LearnerSession:
         self.ticks += 1
         phase = self._phase
         if phase is None or phase.done.is_set():
-            return np.zeros(N_TENDONS), IDLE, 0, None
+            return self._idle(), IDLE, 0, None
         with self._lock:
             if phase.t0_s is None:
                 phase.t0_s = t_s
@@ -305,18 +324,23 @@ class LearnerSession:
                 self.stale_ticks += 1
                 return phase.last_act.copy(), phase.mode, 0 if phase.mode != REFINE else self.trials_done + 1, None
             phase.log_last_elapsed = elapsed
-            if elapsed >= phase.duration_s:
+            if elapsed >= phase.duration_s + phase.closing_s:
                 phase.end_s = t_s
                 self._phase = None
+                if phase.mode == REFINE and phase.closing_s > 0:
+                    self.hold_activation = phase.last_act.copy()  # hold the centre pose until released
                 phase.done.set()
-                return np.zeros(N_TENDONS), IDLE, 0, None
+                return self._idle(), IDLE, 0, None
         if phase.mode == BABBLE:
             act = phase.babble.activation(elapsed)
             phase.log.add(t_s, q, q, act)
             phase.last_act = act
             return act, BABBLE, 0, None
         act, desired = phase.controller.step(elapsed, q)
-        phase.log.add(t_s, q, desired[0], act)
+        if elapsed < phase.duration_s:
+            phase.log.add(t_s, q, desired[0], act)
+        else:
+            phase.closing.add(t_s, q, desired[0], act)
         phase.last_act = act
         return act, REFINE, self.trials_done + 1, desired
 
@@ -358,6 +382,10 @@ class LearnerSession:
             raise RequestError(f"trial recorded {len(log)} ticks: {exc}") from exc
         number = self.trials_done + 1
         seg = log.segment("trial", number)
+        if len(phase.closing):
+            c = phase.closing
+            seg = Segment("trial", number, np.r_[seg.t_s, c.t_s], np.r_[seg.position, np.array(c.q)],
+                          np.r_[seg.activation, np.array(c.activation)])
         try:
             self.dataset.append(seg)
         except ValueError as exc:
