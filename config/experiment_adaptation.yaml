@@ -13,7 +13,9 @@ adaptation:
   # leg's joint torques (inverse dynamics at the changed plant plus Coulomb friction) must be
   # producible with every tendon at most this share of what its motor can give.
   max_load_share: 0.9
-  changed_trials: 10     # refinements on the changed plant (RMSE reported after 5 and 10)
+  # Trials on the changed plant: the first runs the maps from before the change, the k+1-th
+  # the maps after k refinements on it, so 11 trials report the RMSE after 5 and after 10.
+  changed_trials: 11
   restored_trials: 2     # trials on the original plant at the end (the first one is the check)
   recovery_ratio: 1.5    # goal: back within this factor of the pre-change RMSE ...
   recovery_within: 5     # ... within this many refinements on the changed plant

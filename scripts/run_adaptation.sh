@@ -5,7 +5,7 @@
 # heavier legs, more friction; checked first to leave the task within reach of the weakened
 # motors) and refinement goes on; at the end the original plant is set again and refined on.
 #
-#   scripts/run_adaptation.sh                         # 5 min babbling, 15 + 10 + 2 trials of 20 s
+#   scripts/run_adaptation.sh                         # 5 min babbling, 15 + 11 + 2 trials of 20 s
 #   scripts/run_adaptation.sh --babble-s 5 --trials 2 --changed-trials 2 --restored-trials 1 --trial-s 4
 #
 # The results folder holds what scripts/run_experiment.sh writes, plus adaptation.csv (RMSE

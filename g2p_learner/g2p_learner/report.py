@@ -714,8 +714,8 @@ def rmse_boxplot(trials: Sequence[TrialEval], phases: Sequence[PlantPhase], path
             spans.append(ax.axvspan(min(members) - 0.5, max(members) + 0.5, lw=0, zorder=0,
                                     color=_PHASE_COLOURS[ph.index % len(_PHASE_COLOURS)],
                                     label=f"plant {ph.label}: {ph.describe()}"))
-    if spans:
-        ax.legend(handles=spans, loc="upper right", frameon=True, framealpha=0.9, edgecolor="none")
+    if spans:  # below the axis label, so that it never hides a box
+        ax.legend(handles=spans, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=1, frameon=False)
     ax.boxplot(data, positions=positions, widths=0.6, patch_artist=True, showfliers=False,
                boxprops={"facecolor": "#c6dbef", "edgecolor": "#08519c", "linewidth": 0.8},
                medianprops={"color": "#08519c", "linewidth": 1.2},
