@@ -97,3 +97,23 @@ def test_refine_state_tick_publishes_desired_and_trial_number():
     act, mode, trial, desired = s.tick(rig.plant.time_s, rig.plant.read().position)
     assert mode == REFINE and trial == 1 and act.shape == (12,)
     np.testing.assert_allclose(desired[0], rig.task.sample(0.0)[0])
+
+
+def test_trial_closes_on_the_centre_pose_and_holds_it_until_released():
+    rig = _rig(end_blend=0.5, start_blend=0.2)
+    rig.babble(3.0, seed=0)
+    s = rig.session
+    phase = s.begin_trial(1.0, rig.task.sample, "trot", rig.task.period_s)
+    while not phase.done.is_set():
+        rig.tick()
+    assert len(phase.log) == 100 and len(phase.closing) == 50  # 1 s scored, 0.5 s closing
+    centre = rig.task.sample(np.linspace(0, rig.task.period_s, 200, endpoint=False))[0].mean(axis=0)
+    np.testing.assert_allclose(phase.controller.reference(1.5)[0], centre, atol=1e-12)
+    np.testing.assert_allclose(phase.controller.reference(0.9)[0], rig.task.sample(0.9)[0])
+    act, mode, _, _ = s.tick(rig.plant.time_s + 1.0, rig.plant.read().position)
+    assert mode == IDLE and np.array_equal(act, phase.last_act)  # held between trials
+    out = s.finish_trial(phase)
+    assert out.samples == 100 and len(s.dataset.segments[-1]) == 150  # closing ticks are data too
+    s.release_hold()
+    act, mode, _, _ = s.tick(rig.plant.time_s + 2.0, rig.plant.read().position)
+    assert mode == IDLE and not act.any()
