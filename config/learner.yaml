@@ -26,10 +26,10 @@ learner:
     hidden_activation: "tanh"  # tanh, sigmoid or relu
     output_activation: "linear"  # linear (clipped) or sigmoid
     learning_rate: 0.003  # Adam step size
-    batch_size: 256  # mini-batch size
+    batch_size: 512  # mini-batch size
     epochs_babble: 60  # epochs of the first training
     epochs_refine: 5  # epochs of each retraining (run time)
-    max_steps_refine: 2000  # cap on steps per retraining (0 = none) (run time)
+    max_steps_refine: 600  # cap on steps per retraining (0 = none) (run time)
     weight_decay: 0.0  # Adam weight decay
     train_threads: 1  # torch threads for training
     feedback: true  # position-error feedback in trials (run time)

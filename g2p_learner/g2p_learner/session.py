@@ -74,10 +74,10 @@ class LearnerConfig:
     hidden_activation: str = field(default="tanh", metadata={"doc": "tanh, sigmoid or relu"})
     output_activation: str = field(default="linear", metadata={"doc": "linear (clipped) or sigmoid"})
     learning_rate: float = field(default=3e-3, metadata={"doc": "Adam step size"})
-    batch_size: int = field(default=256, metadata={"doc": "mini-batch size"})
+    batch_size: int = field(default=512, metadata={"doc": "mini-batch size"})
     epochs_babble: int = field(default=60, metadata={"doc": "epochs of the first training"})
     epochs_refine: int = field(default=5, metadata={"doc": "epochs of each retraining", "dynamic": True})
-    max_steps_refine: int = field(default=2000, metadata={"doc": "cap on steps per retraining (0 = none)",
+    max_steps_refine: int = field(default=600, metadata={"doc": "cap on steps per retraining (0 = none)",
                                                           "dynamic": True})
     weight_decay: float = field(default=0.0, metadata={"doc": "Adam weight decay"})
     train_threads: int = field(default=1, metadata={"doc": "torch threads for training"})
