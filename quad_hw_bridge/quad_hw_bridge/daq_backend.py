@@ -23,6 +23,11 @@ class DaqBackend(abc.ABC):
 
     analog_kind: AnalogKind = AnalogKind.NONE
     is_sim: bool = False
+    #: True if the backend can sample the robot at the tick's scheduled instant even when the
+    #: loop wakes late (a simulation; hardware-timed sampling). The loop then reads at, and
+    #: stamps the STATE with, the scheduled time, so samples lie on the control period's grid.
+    #: False (software-timed reads): the time at which the loop actually read.
+    samples_on_schedule: bool = False
 
     @abc.abstractmethod
     def read(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:

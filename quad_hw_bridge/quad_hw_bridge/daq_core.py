@@ -204,7 +204,7 @@ class DaqServer:
                     self._fault(Fault.ESTOP, f"e-stop engaged on the DAQ side ({why})", now_ns * 1e-9)
                 if now_ns >= next_tick_ns:
                     late_ns = now_ns - next_tick_ns
-                    self._tick(now_ns)
+                    self._tick(now_ns, next_tick_ns if late_ns <= self.period_ns else now_ns)
                     next_tick_ns += self.period_ns
                     if late_ns > self.period_ns:
                         self.stats.bump(Counter.OVERRUNS)
@@ -220,6 +220,10 @@ class DaqServer:
                 timeout_ms = max(0.0, (wake_ns - now_ns) / 1e6)
                 events = dict(self._poller.poll(timeout=min(timeout_ms, 100.0)))
                 now_ns = self._clock_ns()
+                if now_ns >= next_tick_ns and self.backend.samples_on_schedule:
+                    # Woken late: sample first, so that the plant is read at the scheduled
+                    # instant before a command that arrived after it is applied.
+                    continue
                 if self.sockets.monitor in events:
                     self._drain_monitor(self.sockets.monitor, now_ns)
                 if self.sockets.pub_monitor in events:
@@ -253,8 +257,12 @@ class DaqServer:
         log.info("DAQ server session %08x stopped after %d ticks; motors at zero", self.session, self.stats.ticks)
 
     # --- the tick ---------------------------------------------------------------------------
-    def _tick(self, now_ns: int) -> None:
+    def _tick(self, now_ns: int, scheduled_ns: int | None = None) -> None:
+        """One control tick at ``now_ns``, for the tick scheduled at ``scheduled_ns``."""
         t_s = now_ns * 1e-9
+        sample_ns = now_ns
+        if self.backend.samples_on_schedule and scheduled_ns is not None:
+            sample_ns = min(now_ns, scheduled_ns)
         stats = self.stats
         stats.ticks += 1
         if self.watchdog.check(t_s) and not self.faults & (Fault.WATCHDOG | Fault.LINK_DOWN):
@@ -265,7 +273,7 @@ class DaqServer:
             stats.bump(Counter.MISSED_DEADLINES)
         try:
             self.backend.tick(t_s)
-            counts, analog = self.backend.read(t_s)
+            counts, analog = self.backend.read(sample_ns * 1e-9)
             self.counts, self.analog = counts, analog
         except DaqBackendError as exc:
             self._fault(Fault.BACKEND, str(exc), t_s)
@@ -276,7 +284,7 @@ class DaqServer:
             self._fault(Fault.RANGE, f"joint out of range: {names}; send a reset once the legs are back", t_s)
         self._seq = (self._seq + 1) & 0xFFFFFFFF or 1
         frame = StateFrame(
-            session=self.session, seq=self._seq, sample_time_ns=now_ns, tx_time_ns=0,
+            session=self.session, seq=self._seq, sample_time_ns=sample_ns, tx_time_ns=0,
             period_ns=self.period_ns, counts=self.counts, analog=self.analog, applied_v=self.limiter.output,
             analog_kind=self.backend.analog_kind, sim_backend=self.backend.is_sim,
             ack_cmd_seq=self._ack_cmd_seq, ack_request_id=self._last_request_id, faults=self.faults,

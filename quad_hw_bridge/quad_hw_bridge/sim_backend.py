@@ -58,6 +58,9 @@ class SimBackend(DaqBackend):
 
     analog_kind = AnalogKind.TENSION_N
     is_sim = True
+    # The plant is stepped to the scheduled tick time before a read, so a tick the loop
+    # serves late (a busy machine) still samples the plant on the period's grid.
+    samples_on_schedule = True
 
     def __init__(self, cfg: DaqServerConfig, t0_s: float) -> None:
         self.plant = QuadPlant(plant_config(cfg))
