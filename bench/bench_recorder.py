@@ -254,12 +254,15 @@ def _check_ticks(bag_path: Path) -> str:
     js = stamps["/quad/joint_states"]
     steps = {b - a for a, b in itertools.pairwise(js)}
     act, cmd = set(stamps["/quad/activation"]), set(stamps["/quad/motor_command"])
-    missing_act = sum(1 for s in js[:-2] if s not in act)
-    missing_cmd = sum(1 for s in js[:-2] if s not in cmd)
+    answered = [s for s in js if s in act and s in cmd]
+    inside = [s for s in js if answered and answered[0] <= s <= answered[-1]]  # the graph's start/stop left out
+    missing_act = sum(1 for s in inside if s not in act)
+    missing_cmd = sum(1 for s in inside if s not in cmd)
     meta = bag_format.read_metadata(bag_path)
     cd = meta.custom_data
     return (f"{len(js)} joint-state ticks, steps between stamps {sorted(steps)[:3]} ns (one period = no tick "
-            f"missing), ticks without activation {missing_act}, without motor command {missing_cmd}; recorder "
+            f"missing), between the first and last answered tick: without activation {missing_act}, without "
+            f"motor command {missing_cmd}; recorder "
             f"lost: queue {cd.get('g2p_recorder_queue_dropped')}, DDS {cd.get('g2p_recorder_dds_lost')}, "
             f"sequence gaps {cd.get('g2p_recorder_sequence_gaps')}")
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import REPO
+from conftest import REPO, wait_for
 from rosnode import TestNode
 
 from g2p_learner.bag_reader import Bag
@@ -84,6 +84,9 @@ def test_offline_training_from_the_bag_gives_the_live_maps(procs, tmp_path):
         procs.start([PY, "-m", "g2p_learner.learner_node", "--ros-args", "--params-file", str(CFG / "learner.yaml"),
                      *SIM, "-p", f"seed:={SEED}", "-p", f"checkpoint_dir:={ck}"], name="learner"),
     ]
+    # In lockstep the graph does not wait for the recorder: start once it records the learner.
+    wait_for(lambda: "first message on /quad/activation" in procs.output(rec), 120,
+             "the recorder to receive the learner's activations")
     with TestNode("offline_probe") as tn:
         b = tn.call(Babble, "/g2p/babble", Babble.Request(duration=25.0, seed=SEED), timeout_s=600)
         assert b.success, b.message

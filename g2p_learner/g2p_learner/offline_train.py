@@ -11,10 +11,11 @@ a run of ticks answered in mode BABBLE is a babbling run, a run in mode REFINE w
 number a trial; each tick's measured angles are the joint state with the tick's stamp. Each
 phase becomes exactly the record the live learner kept (tick times from the stamps, angles in
 the contract order, the activations it sent, the desired angles of trials) and goes through
-the live learner's own code, :class:`g2p_learner.session.LearnerSession` (``finish_babble``
-and ``finish_trial``: append to the data set, fit the scaler on babbling, train or retrain
-warm-started), in the same order. Same data, same settings and seed: the same maps, weight for
-weight, as the live run's checkpoint.
+the live learner's own code, :class:`g2p_learner.session.LearnerSession` (``recorded_phase``
+logs the ticks as its ``tick`` does, then ``finish_babble`` and ``finish_trial`` append to the
+data set, fit the scaler on babbling, train or retrain warm-started), in the same order.
+Same data, same settings and seed: the same maps, weight for weight, as the live run's
+checkpoint.
 
 Settings: the learner's defaults, then ``--params-file`` (a ROS parameter file of the
 learner), then the values the learner node declared and changed on ``/parameter_events`` as
@@ -47,7 +48,6 @@ import yaml
 
 from g2p_common.names import JOINT_NAMES, N_JOINTS, N_TENDONS
 from g2p_learner.bag_reader import Bag, BagError, decode
-from g2p_learner.refinement import TrialLog
 from g2p_learner.session import BABBLE, IDLE, REFINE, LearnerConfig, LearnerSession, RequestError
 
 TOPIC_JOINTS = "/quad/joint_states"
@@ -105,11 +105,15 @@ class Progress:
 # ----------------------------------------------------------------------------- reading
 @dataclass
 class RecordedPhase:
-    """A babbling run or trial rebuilt from the bag: what the session's finish_* read of a phase."""
+    """A babbling run or trial found in the bag: its ticks as the live learner saw them."""
 
     mode: int
     trial: int
-    log: TrialLog = field(default_factory=TrialLog)
+    ticks: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=list)
+    """(t_s, measured q, desired q, activation) per tick, in time order."""
+    stamps: list[int] = field(default_factory=list)
+    end_stamp_ns: int | None = None
+    """Stamp of the first tick after the phase (the live learner ended the phase there)."""
     duration_s: float = 0.0
     kind: str = ""
     feedback: bool = False
@@ -235,7 +239,7 @@ def _phases(acts, joints, desired, results, warnings) -> list[RecordedPhase]:
         key = (mode, trial if mode == REFINE else 0)
         if cur is not None and (mode == IDLE or key != (cur.mode, cur.trial if cur.mode == REFINE else 0)):
             cur.complete = True  # the live phase ended at this tick (answered IDLE, or the next phase)
-            cur.duration_s = _duration(cur, stamp)
+            cur.end_stamp_ns = stamp
             cur = None
         if mode not in (BABBLE, REFINE):
             continue
@@ -256,7 +260,8 @@ def _phases(acts, joints, desired, results, warnings) -> list[RecordedPhase]:
             if qd is None:
                 cur.missing_desired += 1
                 qd = np.full(N_JOINTS, np.nan)
-        cur.log.add(stamp * 1e-9, q, qd, act)
+        cur.ticks.append((stamp * 1e-9, q, qd, act))
+        cur.stamps.append(stamp)
     out = []
     for ph in phases:
         if ph.mode == REFINE:
@@ -267,6 +272,11 @@ def _phases(acts, joints, desired, results, warnings) -> list[RecordedPhase]:
                 continue
             ph.kind, ph.feedback, ph.live_rmse_mean = str(res.kind), bool(res.feedback), float(res.rmse_mean)
             ph.complete = True
+            # The result's end is the trial's last tick before its closing part (if any).
+            end = _stamp_ns(res.end)
+            after = next((s for s in ph.stamps if s > end), ph.end_stamp_ns)
+            if ph.ticks and after is not None:
+                ph.duration_s = _duration(ph, after)
         if not ph.complete:
             warnings.append(f"{ph.label}: the bag ends inside it (the live learner had not finished it): left out")
             continue
@@ -276,21 +286,22 @@ def _phases(acts, joints, desired, results, warnings) -> list[RecordedPhase]:
         if ph.missing_desired:
             warnings.append(f"{ph.label}: {ph.missing_desired} tick(s) have no /g2p/desired in the bag; the "
                             f"recomputed RMSE is not comparable")
-        if len(ph.log) == 0:
+        if not ph.ticks:
             warnings.append(f"{ph.label}: no tick with a joint state: left out")
             continue
+        if ph.mode == BABBLE and ph.end_stamp_ns is not None:
+            ph.duration_s = _duration(ph, ph.end_stamp_ns)
         out.append(ph)
     return out
 
 
 def _duration(phase: RecordedPhase, end_stamp_ns: int) -> float:
-    """The phase's requested duration, as far as the ticks tell: the end tick's elapsed time.
+    """The phase's requested duration, as far as the ticks tell: the elapsed time of the first
+    tick at or after it (where the live learner's phase, or its trial part, ended).
 
     Rounded to the microsecond, so that a duration on the tick grid (e.g. 20 s) comes out exact.
     """
-    if not phase.log.t_s:
-        return 0.0
-    return round(end_stamp_ns * 1e-9 - phase.log.t_s[0], 6)
+    return round(end_stamp_ns * 1e-9 - phase.ticks[0][0], 6)
 
 
 # ---------------------------------------------------------------------------- settings
@@ -415,30 +426,33 @@ def train(recording: Recording, base: LearnerConfig, overrides: dict[str, Any], 
     results = []
     for k, ph in enumerate(recording.phases):
         if progress is not None:
-            progress.show("training", k, len(recording.phases), f"{ph.label}, {len(ph.log)} ticks", force=True)
+            progress.show("training", k, len(recording.phases), f"{ph.label}, {len(ph.ticks)} ticks", force=True)
         kind = "babble" if ph.mode == BABBLE else "trial"
-        if (kind, round(ph.log.t_s[0], 6)) in known:
-            results.append(PhaseResult(ph.label, len(ph.log), len(session.dataset), math.nan, 0.0, None,
+        n = len(ph.ticks)
+        if (kind, round(ph.ticks[0][0], 6)) in known:
+            results.append(PhaseResult(ph.label, n, len(session.dataset), math.nan, 0.0, None,
                                        ph.live_rmse_mean, skipped="already in the checkpoint"))
             continue
         cfg = settings(ph.first_log_ns)
         if cfg != session.config:
             session.set_config(cfg)
+        # The live learner's own phase record and training steps.
+        phase = session.recorded_phase(ph.mode, ph.ticks, ph.duration_s, ph.kind, ph.feedback)
         try:
             if ph.mode == BABBLE:
-                out = session.finish_babble(ph)
-                results.append(PhaseResult(ph.label, len(ph.log), out.dataset_size, out.train_loss,
-                                           out.train_seconds, None, None))
+                out = session.finish_babble(phase)
+                results.append(PhaseResult(ph.label, n, out.dataset_size, out.train_loss, out.train_seconds,
+                                           None, None))
             else:
                 if session.maps is None or not session.maps.trained:
-                    results.append(PhaseResult(ph.label, len(ph.log), len(session.dataset), math.nan, 0.0, None,
+                    results.append(PhaseResult(ph.label, n, len(session.dataset), math.nan, 0.0, None,
                                                ph.live_rmse_mean, skipped="no maps yet (no babbling before it)"))
                     continue
-                out = session.finish_trial(ph)
-                results.append(PhaseResult(ph.label, len(ph.log), out.dataset_size, out.train_loss,
-                                           out.train_seconds, out.rmse_mean, ph.live_rmse_mean))
+                out = session.finish_trial(phase)
+                results.append(PhaseResult(ph.label, n, out.dataset_size, out.train_loss, out.train_seconds,
+                                           out.rmse_mean, ph.live_rmse_mean))
         except RequestError as exc:
-            results.append(PhaseResult(ph.label, len(ph.log), len(session.dataset), math.nan, 0.0, None,
+            results.append(PhaseResult(ph.label, n, len(session.dataset), math.nan, 0.0, None,
                                        ph.live_rmse_mean, skipped=str(exc)))
     if progress is not None:
         progress.show("training", len(recording.phases), len(recording.phases), "done", force=True)

@@ -28,6 +28,12 @@ Drops are counted three ways and reported at close, in the periodic status line 
 slow), messages DDS reported lost (message-lost event), and gaps in the publication sequence
 numbers of topics with a single publisher.
 
+In lockstep the graph does not wait for the recorder: messages a publisher sends before DDS
+has matched it with the recorder (typically well under a second of wall time after the
+publisher appears) are not recorded, as with any subscriber. To record a run from its first
+tick, start the run after the recorder logged ``first message on /quad/activation`` (it logs
+that line once per topic).
+
 SIGINT or SIGTERM closes the bag (summary, footer, final metadata). After ``kill -9`` the
 file holds every chunk closed so far (``flush_period`` bounds the loss) and
 ``metadata.yaml`` the counts of the last rewrite; :mod:`g2p_learner.bag_reader` reads it.
@@ -307,6 +313,9 @@ class RecorderNode(Node):
         if not topic.registered:
             self._register(topic)  # a contract topic's first message: its publishers are known now
         topic.received += 1
+        if topic.received == 1:
+            # Scripts may wait for this line before starting a run (see the module docstring).
+            self.get_logger().info(f"first message on {topic.name}")
         seq = info.get("publication_sequence_number", 0)
         if seq:
             if topic.single_publisher and topic.last_seq and seq > topic.last_seq + 1:

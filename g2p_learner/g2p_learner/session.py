@@ -344,6 +344,32 @@ class LearnerSession:
         phase.last_act = act
         return act, REFINE, self.trials_done + 1, desired
 
+    def recorded_phase(self, mode: int, ticks, duration_s: float, kind: str = "", feedback: bool = False) -> _Phase:
+        """A finished phase rebuilt from recorded ticks, for :meth:`finish_babble` / :meth:`finish_trial`.
+
+        The offline trainer (:mod:`g2p_learner.offline_train`) rebuilds each babbling run and
+        trial of a bag with this, so that the ticks are logged as :meth:`tick` logs them (a
+        trial's ticks from ``duration_s`` on are its closing part). Keep the two in step.
+
+        Args:
+            mode: BABBLE or REFINE.
+            ticks: (t_s, measured q (8), desired q (8), activation (12)) of the phase's ticks as
+                recorded, in time order (desired q = measured q for babbling).
+            duration_s: the requested duration (s of robot time).
+            kind: the trial's task kind; feedback: whether the trial ran with feedback.
+        """
+        phase = _Phase(mode, float(duration_s))
+        phase.kind, phase.feedback = kind, bool(feedback)
+        for t_s, q, q_desired, act in ticks:
+            if phase.t0_s is None:
+                phase.t0_s = t_s
+            if mode == REFINE and t_s - phase.t0_s >= phase.duration_s:
+                phase.closing.add(t_s, q, q_desired, act)
+            else:
+                phase.log.add(t_s, q, q_desired, act)
+        phase.done.set()
+        return phase
+
     # ------------------------------------------------------------------ after a phase
     def finish_babble(self, phase: _Phase) -> BabbleOutcome:
         """Append a finished babbling run and train the maps (from scratch if none yet).
