@@ -159,3 +159,89 @@ def test_offline_trainer_bad_input_gives_one_clear_line(tmp_path):
         assert "Traceback" not in r.stderr, what
     assert [p.name for p in exists.iterdir()] == ["keep.txt"]
     assert _offline("--out").returncode == 2
+
+
+def _sample(t):
+    """A smooth 8-joint task, vectorised over t (s): (q, q', q'')."""
+    t = np.asarray(t, dtype=np.float64)[..., None]
+    w = 2 * np.pi / 1.5
+    ph = np.arange(8) * 0.4
+    return 0.3 * np.sin(w * t + ph), 0.3 * w * np.cos(w * t + ph), -0.3 * w * w * np.sin(w * t + ph)
+
+
+def test_offline_phases_match_a_live_session_tick_for_tick(tmp_path):
+    """No ROS: a live LearnerSession driven tick by tick, its messages written to a bag as the
+    recorder would, then the offline trainer: same data set, same weights, same RMSE."""
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    from g2p_common.names import JOINT_NAMES
+    from g2p_common.timeutil import ns_to_stamp
+    from g2p_learner import bag_format
+    from g2p_learner.offline_train import read_recording, train
+    from g2p_learner.session import LearnerConfig, LearnerSession
+    from g2p_msgs.msg import Activation, QuadKinematics, TrialResult
+
+    cfg = LearnerConfig(seed=7, epochs_babble=4, epochs_refine=2, end_blend=0.5)
+    live = LearnerSession(cfg, log=lambda s: None)
+    q_lag = np.zeros(8)
+    out: list[tuple[str, str, object, int]] = []
+    stamp = [0]
+
+    def tick(n: int) -> None:
+        nonlocal q_lag
+        for _ in range(n):
+            stamp[0] += 10_000_000
+            t_ns = stamp[0]
+            q = q_lag.copy()
+            js = JointState(name=list(JOINT_NAMES), position=q.tolist())
+            js.header.stamp = ns_to_stamp(t_ns)
+            act, mode, trial, desired = live.tick(t_ns * 1e-9, q)
+            a = Activation(activation=act.tolist(), mode=mode, trial=trial)
+            a.header.stamp = ns_to_stamp(t_ns)
+            out.append(("/quad/joint_states", "sensor_msgs/msg/JointState", js, t_ns))
+            out.append(("/quad/activation", "g2p_msgs/msg/Activation", a, t_ns + 1))
+            if desired is not None:
+                d = QuadKinematics(joint_names=list(JOINT_NAMES), position=desired[0].tolist())
+                d.header.stamp = ns_to_stamp(t_ns)
+                out.append(("/g2p/desired", "g2p_msgs/msg/QuadKinematics", d, t_ns + 2))
+            # A made-up plant: the angles follow the activation differences, lagging a tick.
+            q_lag = 0.9 * q_lag + 0.1 * (np.repeat(act.reshape(4, 3) @ np.array([[-1, 1], [1, 0], [-1, -1]]), 1,
+                                                   axis=0).reshape(8) + 0.05 * np.sin(t_ns * 1e-9))
+
+    def run(phase) -> None:
+        while not phase.done.is_set():
+            tick(1)
+
+    tick(5)
+    p = live.begin_babble(4.0, seed=7)
+    run(p)
+    live.finish_babble(p)
+    tick(3)
+    results = []
+    for _ in range(2):
+        p = live.begin_trial(1.0, _sample, "trot", period_s=1.5)
+        run(p)
+        o = live.finish_trial(p)
+        results.append(o)
+        r = TrialResult(trial=o.trial, kind=o.kind, rmse=o.rmse, rmse_mean=o.rmse_mean, feedback=o.feedback,
+                        start=ns_to_stamp(round(o.start_s * 1e9)), end=ns_to_stamp(round(o.end_s * 1e9)))
+        out.append(("/g2p/trial_result", "g2p_msgs/msg/TrialResult", r, stamp[0] + 3))
+        tick(2)
+    assert len(p.closing) > 0, "the trials have a closing part"
+
+    bag = tmp_path / "bag"
+    w = BagWriter(bag)
+    for topic, type_name, _msg, _t in out:
+        if not w.has_topic(topic):
+            w.add_topic(topic, type_name, [bag_format.qos_dict(3, 0, 1, 2)])
+    for topic, _type, msg, t in out:
+        w.write(topic, serialize_message(msg), t)
+    w.close()
+
+    rec = read_recording(Bag(bag))
+    assert [ph.label for ph in rec.phases] == ["babbling", "trial 1", "trial 2"]
+    offline, rows = train(rec, cfg, {}, use_bag_params=False, log=lambda s: None)
+    _same_data(live.dataset, offline.dataset)
+    _same_maps(live.maps, offline.maps)
+    assert [r.rmse_mean for r in rows[1:]] == [o.rmse_mean for o in results]
