@@ -13,7 +13,7 @@ recorder:
     compression: zstd           # MCAP chunk compression: zstd, lz4 or none
     chunk_size: 786432          # bytes of messages per chunk (rosbag2's MCAP default)
     flush_period: 1.0           # wall s after which a chunk is written however small: what kill -9 can lose
-    queue_depth: 1000           # history depth of each subscription
+    queue_depth: 10000          # history depth of each subscription: messages DDS holds while the recorder is busy
     max_queue: 100000           # messages waiting for the disk before new ones are dropped (and counted)
     discovery_period: 0.1       # s between polls of the graph for new topics
     status_period: 10.0         # s between status lines in the log (0: none)

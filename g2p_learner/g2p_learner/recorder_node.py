@@ -99,7 +99,7 @@ class RecorderConfig:
     chunk_size: int = field(default=786_432, metadata={"doc": "bytes of messages per chunk"})
     flush_period: float = field(default=1.0, metadata={"doc": "s (wall) after which a chunk is written "
                                                        "however small; bounds what kill -9 loses"})
-    queue_depth: int = field(default=1000, metadata={"doc": "history depth of each subscription"})
+    queue_depth: int = field(default=10_000, metadata={"doc": "history depth of each subscription (messages)"})
     max_queue: int = field(default=100_000, metadata={"doc": "messages waiting for the disk before drops"})
     discovery_period: float = field(default=0.1, metadata={"doc": "s between polls of the graph for topics"})
     status_period: float = field(default=10.0, metadata={"doc": "s between status lines in the log (0: none)"})
