@@ -264,6 +264,12 @@ def _bad_bags(tmp_path: Path) -> dict[str, tuple[Path, type, str]]:
     (sqlite / "metadata.yaml").write_text(yaml.safe_dump(meta))
     bags["sqlite3"] = (sqlite, UnsupportedBagError, "sqlite3")
 
+    packed = _closed_bag(tmp_path, "packed")
+    meta = yaml.safe_load((packed / "metadata.yaml").read_text())
+    meta["rosbag2_bagfile_information"].update(compression_mode="FILE", compression_format="zstd")
+    (packed / "metadata.yaml").write_text(yaml.safe_dump(meta))
+    bags["file compression"] = (packed, UnsupportedBagError, "decompress it first")
+
     lost = _closed_bag(tmp_path, "lost")
     (lost / "lost_0.mcap").unlink()
     bags["listed file missing"] = (lost, BagFormatError, "missing")

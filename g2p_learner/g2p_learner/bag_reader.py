@@ -275,6 +275,13 @@ class Bag:
                 raise UnsupportedBagError(
                     f"bag {self.path} uses the {storage!r} storage; only mcap is read here (convert it with "
                     f"`ros2 bag convert` on a full ROS 2 install)")
+            mode = (self.metadata.compression_mode or "").upper()
+            if mode not in ("", "NONE"):
+                raise UnsupportedBagError(
+                    f"bag {self.path} uses rosbag2's {mode.lower()} compression "
+                    f"({self.metadata.compression_format or 'unknown format'}); this reader reads plain MCAP "
+                    f"files (their chunks may be compressed): decompress it first (`ros2 bag decompress` on a "
+                    f"full ROS 2 install, or `zstd -d` on each file for file compression, then fix metadata.yaml)")
             names = self.metadata.relative_file_paths or [p.name for p in sorted(self.path.glob("*.mcap"))]
             self.files = [self.path / n for n in names]
             missing = [str(p) for p in self.files if not p.is_file()]
