@@ -85,8 +85,9 @@ def test_offline_training_from_the_bag_gives_the_live_maps(procs, tmp_path):
                      *SIM, "-p", f"seed:={SEED}", "-p", f"checkpoint_dir:={ck}"], name="learner"),
     ]
     # In lockstep the graph does not wait for the recorder: start once it records the learner.
-    wait_for(lambda: "first message on /quad/activation" in procs.output(rec), 120,
-             "the recorder to receive the learner's activations")
+    ticking = ("/quad/joint_states", "/quad/activation", "/quad/motor_command")
+    wait_for(lambda: all(f"first message on {t}" in procs.output(rec) for t in ticking), 120,
+             "the recorder to receive every per-tick topic")
     with TestNode("offline_probe") as tn:
         b = tn.call(Babble, "/g2p/babble", Babble.Request(duration=25.0, seed=SEED), timeout_s=600)
         assert b.success, b.message

@@ -31,8 +31,8 @@ numbers of topics with a single publisher.
 In lockstep the graph does not wait for the recorder: messages a publisher sends before DDS
 has matched it with the recorder (typically well under a second of wall time after the
 publisher appears) are not recorded, as with any subscriber. To record a run from its first
-tick, start the run after the recorder logged ``first message on /quad/activation`` (it logs
-that line once per topic).
+tick, start it once the recorder has logged ``first message on TOPIC`` (one line per topic)
+for every per-tick topic: /quad/joint_states, /quad/activation, /quad/motor_command.
 
 SIGINT or SIGTERM closes the bag (summary, footer, final metadata). After ``kill -9`` the
 file holds every chunk closed so far (``flush_period`` bounds the loss) and
