@@ -140,7 +140,7 @@ def main() -> int:
 
     from g2p_msgs.srv import Babble, Refine
 
-    rclpy.init()
+    rclpy.init(args=[])
     node = rclpy.create_node("bench_learning")
     clock = {"t": 0.0}
     node.create_subscription(Clock, "/clock", lambda m: clock.__setitem__("t", m.clock.sec + m.clock.nanosec * 1e-9),

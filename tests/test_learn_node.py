@@ -146,8 +146,11 @@ def test_resume_continues_from_the_checkpoint(procs, tmp_path):
         assert r.success, r.message
         before = InverseMaps.load(tmp_path / "ck" / "maps.pt")
         procs.stop(learner)
-        procs.start([*LEARNER, "-p", "seed:=5", "-p", f"checkpoint_dir:={tmp_path / 'ck'}", "-p", "resume:=true"],
-                    name="learner_resumed")
+        resumed = procs.start([*LEARNER, "-p", "seed:=5", "-p", f"checkpoint_dir:={tmp_path / 'ck'}",
+                               "-p", "resume:=true"], name="learner_resumed")
+        # Ready once it has resumed and received the (latched) task.
+        wait_for(lambda: "task 'trot'" in procs.output(resumed), 60, "the resumed learner to get the task")
+        assert "resumed from" in procs.output(resumed)
         # Trials go on numbering from the checkpoint, on maps that predict as the saved ones.
         r2 = tn.call(Refine, "/g2p/refine", Refine.Request(trials=1, trial_duration=3.0), timeout_s=300)
         assert r2.success, r2.message
