@@ -117,3 +117,19 @@ def test_trial_closes_on_the_centre_pose_and_holds_it_until_released():
     s.release_hold()
     act, mode, _, _ = s.tick(rig.plant.time_s + 2.0, rig.plant.read().position)
     assert mode == IDLE and not act.any()
+
+
+def test_learning_again_from_the_records_gives_the_live_maps():
+    """What an offline trainer does with a recorded run: the same records in order, the same maps."""
+    rig = _rig(seed=6)
+    rig.babble(3.0, seed=6)
+    rig.refine(2, 2.0)
+    live = rig.session
+    again = LearnerSession(live.config, log=lambda m: None)
+    babble, *trials = live.dataset.segments
+    again.learn_babble(babble)
+    for seg in trials:
+        again.learn_trial(seg)
+    X, _ = live.dataset.arrays()
+    np.testing.assert_array_equal(again.maps.predict_batch(X), live.maps.predict_batch(X))
+    assert again.trials_done == 2

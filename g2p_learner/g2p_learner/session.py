@@ -377,7 +377,16 @@ class LearnerSession:
         Raises:
             RequestError: if the run recorded too few samples to train on.
         """
-        seg = phase.log.segment("babble", self.babbles_done)
+        return self.learn_babble(phase.log.segment("babble", self.babbles_done))
+
+    def learn_babble(self, seg: Segment) -> BabbleOutcome:
+        """What :meth:`finish_babble` does with a babbling record: append it, fix the input
+        scaler from all babbling data, train. Offline training from a recorded bag calls this
+        (and :meth:`learn_trial`) with the records in their order, to get the maps of the live run.
+
+        Raises:
+            RequestError: if the record is too short to train on.
+        """
         try:
             n_new = self.dataset.append(seg)
         except ValueError as exc:
@@ -394,6 +403,29 @@ class LearnerSession:
         self.log(f"babbling: {len(seg)} ticks, {n_new} pairs, data set {len(self.dataset)}, "
                  f"loss {loss:.5f}, training {secs:.2f} s")
         return BabbleOutcome(n_new, len(self.dataset), loss, secs, float(seg.t_s[0]), float(seg.t_s[-1]))
+
+    def learn_trial(self, seg: Segment, retrain: bool = True) -> tuple[float, float]:
+        """Append a trial's record (scored ticks and closing ticks) and retrain, warm-started.
+
+        Returns:
+            (training loss, training seconds); (nan, 0) without retraining.
+
+        Raises:
+            RequestError: before any maps exist, or if the record is too short.
+        """
+        if self.maps is None:
+            raise RequestError("no inverse maps yet: a trial record can only follow babbling")
+        try:
+            self.dataset.append(seg)
+        except ValueError as exc:
+            raise RequestError(f"trial {seg.index} recorded too few ticks to learn from ({exc})") from exc
+        self.trials_done = max(self.trials_done, int(seg.index))
+        if not retrain:
+            return float("nan"), 0.0
+        X, Y = self.dataset.arrays()
+        cfg = self.config.maps()
+        return self.maps.fit(X, Y, self.dataset.weights(self.config.weighting_config()),
+                             epochs=cfg.epochs_refine, max_steps=cfg.max_steps_refine)
 
     def finish_trial(self, phase: _Phase, retrain: bool = True) -> TrialOutcome:
         """Score a finished trial, append its data and retrain (warm-started).
@@ -412,17 +444,7 @@ class LearnerSession:
             c = phase.closing
             seg = Segment("trial", number, np.r_[seg.t_s, c.t_s], np.r_[seg.position, np.array(c.q)],
                           np.r_[seg.activation, np.array(c.activation)])
-        try:
-            self.dataset.append(seg)
-        except ValueError as exc:
-            raise RequestError(f"trial {number} recorded too few ticks to learn from ({exc})") from exc
-        self.trials_done = number
-        loss, secs = float("nan"), 0.0
-        if retrain:
-            X, Y = self.dataset.arrays()
-            cfg = self.config.maps()
-            loss, secs = self.maps.fit(X, Y, self.dataset.weights(self.config.weighting_config()),
-                                       epochs=cfg.epochs_refine, max_steps=cfg.max_steps_refine)
+        loss, secs = self.learn_trial(seg, retrain)
         out = TrialOutcome(number, phase.kind, float(log.t_s[0]), float(log.t_s[-1]), [float(v) for v in rmse],
                            float(np.mean(rmse)), len(self.dataset), loss, secs, phase.feedback, len(log))
         self.outcomes.append(out)
