@@ -36,6 +36,7 @@ learner:
     kq: 0.0  # position error -> position input (run time)
     kq_i: 0.0  # integral of position error -> position input (1/s) (run time)
     measured_position: true  # feedback: measured angles as the maps' position input (computed-torque style) (run time)
+    measured_band: 1000.0  # with measured_position, keep the position input this close to the reference (rad) (run time)
     kp: 400.0  # position error -> acceleration (1/s^2) (run time)
     kv: 40.0  # velocity error -> acceleration (1/s) (run time)
     kp_vel: 0.0  # position error -> velocity (1/s) (run time)

@@ -51,6 +51,8 @@ class FeedbackConfig:
         measured_position: feed the measured angles (not the desired ones) as the maps'
             position input, as a computed-torque law evaluates the static torques at the
             actual pose; the feedback then acts through the acceleration input.
+        measured_band: with measured_position, the position input stays within this distance
+            of the reference (rad).
         kp: position error into the acceleration input (1/s^2).
         kv: velocity error into the acceleration input (1/s).
         kp_vel: position error into the velocity input (1/s).
@@ -68,6 +70,7 @@ class FeedbackConfig:
     kq: float = 0.0
     kq_i: float = 0.0
     measured_position: bool = False
+    measured_band: float = 1000.0
     kp: float = 400.0
     kv: float = 40.0
     kp_vel: float = 0.0
@@ -79,7 +82,7 @@ class FeedbackConfig:
     end_blend_s: float = 2.0
 
     def validate(self) -> None:
-        for name in ("kq", "kq_i", "kp", "kv", "kp_vel", "ki", "integral_limit", "knee_gain"):
+        for name in ("kq", "kq_i", "kp", "kv", "kp_vel", "ki", "integral_limit", "knee_gain", "measured_band"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"feedback {name} must be finite and >= 0, got {v}")
@@ -216,7 +219,10 @@ class TrialController:
             lim = self.fb.integral_limit
             self._integral = np.clip(self._integral + e * self.dt_s, -lim, lim)
             if self.fb.measured_position:
-                q_in = q_meas + (ahead[0] - ref_now[0])
+                # The measured pose, but never farther than measured_band from the reference: a leg
+                # far off its path (against a stop) is not asked about poses the maps never saw.
+                band = self.fb.measured_band
+                q_in = ahead[0] + np.clip(q_meas - ref_now[0], -band, band)
             q_in = q_in + self.fb.kq * e + self.fb.kq_i * self._integral
             v_in += self.fb.kp_vel * e
             a_in += self._gain * (self.fb.kv * ev + self.fb.kp * e + self.fb.ki * self._integral)

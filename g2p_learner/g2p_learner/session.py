@@ -88,6 +88,8 @@ class LearnerConfig:
                                                "dynamic": True})
     measured_position: bool = field(default=True, metadata={
         "doc": "feedback: measured angles as the maps' position input (computed-torque style)", "dynamic": True})
+    measured_band: float = field(default=1000.0, metadata={
+        "doc": "with measured_position, keep the position input this close to the reference (rad)", "dynamic": True})
     kp: float = field(default=400.0, metadata={"doc": "position error -> acceleration (1/s^2)", "dynamic": True})
     kv: float = field(default=40.0, metadata={"doc": "velocity error -> acceleration (1/s)", "dynamic": True})
     kp_vel: float = field(default=0.0, metadata={"doc": "position error -> velocity (1/s)", "dynamic": True})
@@ -123,9 +125,9 @@ class LearnerConfig:
                          self.clip_quantile)
 
     def feedback_config(self) -> FeedbackConfig:
-        return FeedbackConfig(self.feedback, self.kq, self.kq_i, self.measured_position, self.kp, self.kv,
-                              self.kp_vel, self.ki, self.integral_limit, self.velocity_cutoff_hz, self.start_blend,
-                              self.knee_gain, self.end_blend)
+        return FeedbackConfig(self.feedback, self.kq, self.kq_i, self.measured_position, self.measured_band,
+                              self.kp, self.kv, self.kp_vel, self.ki, self.integral_limit, self.velocity_cutoff_hz,
+                              self.start_blend, self.knee_gain, self.end_blend)
 
     def smoothing(self) -> Smoothing:
         return Smoothing(self.smooth_window, self.smooth_order)
