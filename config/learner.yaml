@@ -45,7 +45,7 @@ learner:
     velocity_cutoff_hz: 20.0  # low-pass of the measured velocity (Hz) (run time)
     start_blend: 2.0  # blend from the starting pose into the task (s) (run time)
     end_blend: 2.0  # after a trial, blend to the task's centre pose over this long (s); held there between trials (run time)
-    knee_gain: 1.5  # factor on kp, kv, ki at the knees (run time)
+    knee_gain: 1.0  # factor on kp, kv, ki at the knees (run time)
     clip_inputs: true  # clip map inputs to their babbling range
     clip_margin: 0.0  # widen the clipping range by this fraction of its span
     clip_quantile: 0.01  # the clipping range spans these quantiles of the babbling inputs (0 = min..max)

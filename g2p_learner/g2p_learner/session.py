@@ -104,7 +104,7 @@ class LearnerConfig:
     end_blend: float = field(default=2.0, metadata={
         "doc": "after a trial, blend to the task's centre pose over this long (s); held there between trials",
         "dynamic": True})
-    knee_gain: float = field(default=1.5, metadata={"doc": "factor on kp, kv, ki at the knees", "dynamic": True})
+    knee_gain: float = field(default=1.0, metadata={"doc": "factor on kp, kv, ki at the knees", "dynamic": True})
     clip_inputs: bool = field(default=True, metadata={"doc": "clip map inputs to their babbling range"})
     clip_margin: float = field(default=0.0, metadata={"doc": "widen the clipping range by this fraction of its span"})
     clip_quantile: float = field(default=0.01, metadata={
