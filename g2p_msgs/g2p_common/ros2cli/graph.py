@@ -21,6 +21,7 @@ import argparse
 import os
 import re
 import signal
+import sys
 import time
 from collections.abc import Callable
 from typing import Any
@@ -62,6 +63,21 @@ def list_spin_time_s() -> float:
     if discovery in ("LOCALHOST", "OFF") or localhost_only or os.environ.get("ROS_STATIC_PEERS"):
         return LOCALHOST_LIST_SPIN_TIME_S
     return MULTICAST_LIST_SPIN_TIME_S
+
+
+def print_line(text: str, end: str = "\n") -> None:
+    """Write ``text`` to stdout and flush, so a script reading the output sees each line at once."""
+    sys.stdout.write(text + end)
+    sys.stdout.flush()
+
+
+def print_listing(entries: list[tuple[str, list[str]]], count_only: bool, show_types: bool) -> None:
+    """Print ``ros2 topic list`` / ``ros2 service list`` output: names, ``name [types]``, or the count."""
+    if count_only:
+        print_line(str(len(entries)))
+        return
+    for name, types in entries:
+        print_line(f"{name} [{', '.join(types)}]" if show_types else name)
 
 
 def add_node_arguments(parser: argparse.ArgumentParser, spin_time_s: float | None = None) -> None:

@@ -17,7 +17,7 @@ import time
 
 from g2p_common.ros2cli.errors import CliError
 from g2p_common.ros2cli.fill import build_message
-from g2p_common.ros2cli.graph import CliNode, add_node_arguments
+from g2p_common.ros2cli.graph import CliNode, add_node_arguments, print_line, print_listing
 from g2p_common.ros2cli.interfaces import load_service, type_name
 
 # A server gone from the graph this long while our call is pending is taken as dead.
@@ -55,20 +55,11 @@ def main(argv: list[str]) -> int:
     return _list(args) if args.verb == "list" else _call(args)
 
 
-def _out(text: str) -> None:
-    sys.stdout.write(text + "\n")
-    sys.stdout.flush()
-
-
 def _list(args: argparse.Namespace) -> int:
     with CliNode("service_list", use_sim_time=args.use_sim_time) as cli:
         cli.spin_for_discovery(args.spin_time)
         services = cli.services(include_hidden=args.include_hidden_services)
-    if args.count_services:
-        _out(str(len(services)))
-        return 0
-    for name, types in services:
-        _out(f"{name} [{', '.join(types)}]" if args.show_types else name)
+    print_listing(services, count_only=args.count_services, show_types=args.show_types)
     return 0
 
 
@@ -86,7 +77,7 @@ def _call(args: argparse.Namespace) -> int:
         assert cli.node is not None
         client = cli.node.create_client(srv, args.service_name)
         if not client.service_is_ready():
-            _out("waiting for service to become available...")
+            print_line("waiting for service to become available...")
             wanted = type_name(srv)
             mismatch_since: float | None = None
             while not client.wait_for_service(timeout_sec=0.2):
@@ -108,7 +99,7 @@ def _call(args: argparse.Namespace) -> int:
             stamp = cli.node.get_clock().now().to_msg()
             for set_stamp in stampers:
                 set_stamp(stamp)
-            _out(f"requester: making request: {request!r}\n")
+            print_line(f"requester: making request: {request!r}\n")
             started = time.monotonic()
             future = client.call_async(request)
             gone_since: float | None = None
@@ -126,7 +117,7 @@ def _call(args: argparse.Namespace) -> int:
             exc = future.exception()
             if exc is not None:
                 raise CliError(f"Exception while calling service: {exc!r}")
-            _out(f"response:\n{future.result()!r}\n")
+            print_line(f"response:\n{future.result()!r}\n")
             if period_s is None:
                 return 0
             left = started + period_s - time.monotonic()

@@ -30,6 +30,8 @@ from g2p_common.ros2cli.graph import (
     add_qos_arguments,
     apply_qos_overrides,
     preset,
+    print_line,
+    print_listing,
     qos_overridden,
     subscription_qos,
 )
@@ -125,11 +127,6 @@ def main(argv: list[str]) -> int:
     return {"list": _list, "echo": _echo, "pub": _pub, "hz": _hz}[args.verb](args)
 
 
-def _out(text: str, end: str = "\n") -> None:
-    sys.stdout.write(text + end)
-    sys.stdout.flush()
-
-
 # --- list ----------------------------------------------------------------------------------
 
 
@@ -137,11 +134,7 @@ def _list(args: argparse.Namespace) -> int:
     with CliNode("topic_list", use_sim_time=args.use_sim_time) as cli:
         cli.spin_for_discovery(args.spin_time)
         topics = cli.topics(include_hidden=args.include_hidden_topics)
-    if args.count_topics:
-        _out(str(len(topics)))
-        return 0
-    for name, types in topics:
-        _out(f"{name} [{', '.join(types)}]" if args.show_types else name)
+    print_listing(topics, count_only=args.count_topics, show_types=args.show_types)
     return 0
 
 
@@ -191,10 +184,10 @@ def _echo(args: argparse.Namespace) -> int:
                         raise CliError(f"Invalid field '{'.'.join(fields)}': {type(sub).__name__} has no "
                                        f"field '{f}'") from None
             if hasattr(sub, "get_fields_and_field_types"):
-                _out(message_to_yaml(sub, truncate_length=truncate, no_arr=args.no_arr, no_str=args.no_str,
+                print_line(message_to_yaml(sub, truncate_length=truncate, no_arr=args.no_arr, no_str=args.no_str,
                                      flow_style=args.flow_style), end="---\n")
             else:
-                _out(str(sub), end="\n---\n")
+                print_line(str(sub), end="\n---\n")
             if args.once:
                 done["stop"] = True
 
@@ -230,12 +223,12 @@ def _pub(args: argparse.Namespace) -> int:
         while pub.get_subscription_count() < wait_subs:
             now = time.monotonic()
             if last_note is None or now - last_note >= 1.0:
-                _out(f"Waiting for at least {wait_subs} matching subscription(s)...")
+                print_line(f"Waiting for at least {wait_subs} matching subscription(s)...")
                 last_note = now
             cli.spin_once()
         if stampers and args.use_sim_time:
             _wait_for_clock(cli)
-        _out("publisher: beginning loop")
+        print_line("publisher: beginning loop")
         count = 0
 
         def publish_once() -> None:
@@ -245,7 +238,7 @@ def _pub(args: argparse.Namespace) -> int:
                 set_stamp(stamp)
             count += 1
             if args.print and count % args.print == 0:
-                _out(f"publishing #{count}: {msg!r}\n")
+                print_line(f"publishing #{count}: {msg!r}\n")
             pub.publish(msg)
 
         publish_once()
@@ -282,7 +275,7 @@ def _hz(args: argparse.Namespace) -> int:
         topic = cli.expand(args.topic_name)
         types = cli.spin_until(lambda: cli.topic_types(topic), args.spin_time)
         if not types:
-            _out(f"WARNING: topic [{topic}] does not appear to be published yet")
+            print_line(f"WARNING: topic [{topic}] does not appear to be published yet")
             types = cli.spin_until(lambda: cli.topic_types(topic), None)
         msg_type = load_message(types[0])
         clock = Clock(clock_type=ClockType.SYSTEM_TIME) if args.use_wtime else cli.node.get_clock()
@@ -293,11 +286,11 @@ def _hz(args: argparse.Namespace) -> int:
             if t_ns == 0:
                 return  # simulation time not received yet
             if meter.add(t_ns):
-                _out("time has reset, resetting counters")
+                print_line("time has reset, resetting counters")
 
         cli.node.create_subscription(msg_type, topic, on_message, subscription_qos(cli.node, topic), raw=True)
         while True:
             cli.spin_once()
             report = meter.report()
             if report is not None:
-                _out(report.format())
+                print_line(report.format())
