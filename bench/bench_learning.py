@@ -46,6 +46,9 @@ def _parse() -> argparse.Namespace:
     p.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "0")) or 91)
     p.add_argument("--json", default="", help="write the results here")
     p.add_argument("--keep", default="", help="folder for node logs and the checkpoint (default: a temp folder)")
+    p.add_argument("--layout", choices=("nodes", "stack"), default="nodes",
+                   help="nodes: the four executables as four processes; stack: the same four nodes in one "
+                        "process (g2p_learner g2p_stack)")
     return p.parse_args()
 
 
@@ -70,9 +73,13 @@ def _stop(proc: subprocess.Popen) -> None:
 
 
 def _call(node, srv_type, name: str, request, timeout_s: float):
+    """Call a service and wait for the answer (``request`` None: only wait for the service)."""
     client = node.create_client(srv_type, name)
     if not client.wait_for_service(timeout_sec=60.0):
         raise SystemExit(f"service {name} did not appear; see the node logs")
+    if request is None:
+        node.destroy_client(client)
+        return None
     future = client.call_async(request)
     deadline = time.monotonic() + timeout_s
     while not future.done():
@@ -80,6 +87,44 @@ def _call(node, srv_type, name: str, request, timeout_s: float):
             raise SystemExit(f"{name} did not answer within {timeout_s:.0f} s")
         time.sleep(0.05)
     return future.result()
+
+
+def _sim_now(node) -> tuple[float, float]:
+    """(sim time, wall time) of the next /clock message.
+
+    The bench subscribes to /clock only for this moment, so that it does not wake up at every
+    tick of the run it measures.
+    """
+    from rosgraph_msgs.msg import Clock
+
+    got: list[tuple[float, float]] = []
+    sub = node.create_subscription(
+        Clock, "/clock", lambda m: got.append((m.clock.sec + m.clock.nanosec * 1e-9, time.monotonic())), 10)
+    deadline = time.monotonic() + 30.0
+    while not got:
+        if time.monotonic() > deadline:
+            raise SystemExit("no /clock within 30 s: is the driver ticking? see the node logs")
+        time.sleep(0.002)
+    node.destroy_subscription(sub)
+    return got[0]
+
+
+def _stack_params(args, cfg: Path, work: Path) -> list[str]:
+    """--params-file arguments for g2p_stack: config/ files plus one file of this run's settings per node."""
+    import yaml
+
+    def sets(pairs: list[str]) -> dict:
+        return {k: _value(v) for k, _, v in (s.partition(":=") for s in pairs)}
+
+    run = {
+        "sim_driver": {"seed": args.seed, "clock_mode": "lockstep", **sets(args.plant)},
+        "trajectory_generator": {"task": args.task, **sets(args.task_set)},
+        "learner": {"seed": args.seed, "checkpoint_dir": str(work / "maps"), **sets(args.set)},
+    }
+    path = work / "bench_params.yaml"
+    path.write_text(yaml.safe_dump({node: {"ros__parameters": p} for node, p in run.items()}))
+    files = [cfg / f"{n}.yaml" for n in ("sim_driver", "trajectory_generator", "tension_controller", "learner")]
+    return [a for f in (*files, path) for a in ("--params-file", str(f))]
 
 
 def _oracle_rmse(args, plant_sets: dict, task_sets: dict) -> list[float]:
@@ -117,42 +162,43 @@ def main() -> int:
            "PYTHONUNBUFFERED": "1"}
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
     cfg = REPO / "config"
-    sim = ["-p", "use_sim_time:=true"]
-    plant = [a for s in args.plant for a in ("-p", s)]
-    task = [a for s in args.task_set for a in ("-p", s)]
-    learner = [a for s in args.set for a in ("-p", s)]
-    procs = [
-        _start([PY, "-m", "quad_sim_driver.sim_driver_node", "--ros-args", "--params-file",
-                str(cfg / "sim_driver.yaml"), "-p", f"seed:={args.seed}", "-p", "clock_mode:=lockstep", *plant],
-               work / "sim_driver.log", env),
-        _start([PY, "-m", "trajectory_gen.trajectory_node", "--ros-args", "--params-file",
-                str(cfg / "trajectory_generator.yaml"), *sim, "-p", f"task:={args.task}", *task],
-               work / "trajectory_generator.log", env),
-        _start([PY, "-m", "quad_hw_bridge.tension_controller_node", "--ros-args", "--params-file",
-                str(cfg / "tension_controller.yaml"), *sim], work / "tension_controller.log", env),
-        _start([PY, "-m", "g2p_learner.learner_node", "--ros-args", "--params-file", str(cfg / "learner.yaml"), *sim,
-                "-p", f"seed:={args.seed}", "-p", f"checkpoint_dir:={work / 'maps'}", *learner],
-               work / "learner.log", env),
-    ]
+    if args.layout == "stack":
+        procs = [_start([PY, "-m", "g2p_learner.stack_node", "--ros-args",
+                         *_stack_params(args, cfg, work)], work / "g2p_stack.log", env)]
+    else:
+        sim = ["-p", "use_sim_time:=true"]
+        plant = [a for s in args.plant for a in ("-p", s)]
+        task = [a for s in args.task_set for a in ("-p", s)]
+        learner = [a for s in args.set for a in ("-p", s)]
+        procs = [
+            _start([PY, "-m", "quad_sim_driver.sim_driver_node", "--ros-args", "--params-file",
+                    str(cfg / "sim_driver.yaml"), "-p", f"seed:={args.seed}", "-p", "clock_mode:=lockstep", *plant],
+                   work / "sim_driver.log", env),
+            _start([PY, "-m", "trajectory_gen.trajectory_node", "--ros-args", "--params-file",
+                    str(cfg / "trajectory_generator.yaml"), *sim, "-p", f"task:={args.task}", *task],
+                   work / "trajectory_generator.log", env),
+            _start([PY, "-m", "quad_hw_bridge.tension_controller_node", "--ros-args", "--params-file",
+                    str(cfg / "tension_controller.yaml"), *sim], work / "tension_controller.log", env),
+            _start([PY, "-m", "g2p_learner.learner_node", "--ros-args", "--params-file", str(cfg / "learner.yaml"),
+                    *sim, "-p", f"seed:={args.seed}", "-p", f"checkpoint_dir:={work / 'maps'}", *learner],
+                   work / "learner.log", env),
+        ]
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    from rosgraph_msgs.msg import Clock
 
     from g2p_msgs.srv import Babble, Refine
 
     rclpy.init(args=[])
     node = rclpy.create_node("bench_learning")
-    clock = {"t": 0.0}
-    node.create_subscription(Clock, "/clock", lambda m: clock.__setitem__("t", m.clock.sec + m.clock.nanosec * 1e-9),
-                             10)
     ex = SingleThreadedExecutor()
     ex.add_node(node)
     spin = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05) for _ in iter(lambda: rclpy.ok(), False)],
                             daemon=True)
     spin.start()
     try:
-        t_start = time.monotonic()
-        sim_start = clock["t"]
+        # Wait until the graph ticks (the learner's services are up), then take the start.
+        _call(node, Babble, "/g2p/babble", None, timeout_s=0.0)
+        sim_start, t_start = _sim_now(node)
         b = _call(node, Babble, "/g2p/babble", Babble.Request(duration=args.babble, seed=args.seed),
                   timeout_s=60 + 20 * args.babble)
         t_babble = time.monotonic()
@@ -160,8 +206,7 @@ def main() -> int:
             raise SystemExit(f"babble failed: {b.message}")
         r = _call(node, Refine, "/g2p/refine", Refine.Request(trials=args.trials, trial_duration=args.trial_duration),
                   timeout_s=60 + 20 * args.trials * (args.trial_duration + 5))
-        t_end = time.monotonic()
-        sim_end = clock["t"]
+        sim_end, t_end = _sim_now(node)
         if not r.success:
             print(f"refine stopped: {r.message}", file=sys.stderr)
     finally:
@@ -178,7 +223,7 @@ def main() -> int:
     sim_s = sim_end - sim_start
     print(f"# G2P curriculum over the graph (lockstep): babble {args.babble:g} s, {args.trials} x "
           f"{args.trial_duration:g} s trials, task {args.task}, seed {args.seed}, learner {args.set or 'defaults'}, "
-          f"plant {args.plant or 'default'}")
+          f"plant {args.plant or 'default'}, layout {args.layout}")
     print(f"babbling: {b.message}")
     print("trial | RMSE mean (deg) | worst joint (deg) | retrain (s) | data set | feedback")
     for x, m, w, t in zip(r.results, rm, worst, train, strict=True):
@@ -186,9 +231,12 @@ def main() -> int:
     if len(rm) >= 5:
         print(f"median RMSE of the last 5 trials: {np.median(rm[-5:]):.3f} deg; last {rm[-1]:.3f} deg; "
               f"first/median-last-5 ratio {rm[0] / max(np.median(rm[-5:]), 1e-9):.2f}")
+    task_s = args.babble + len(r.results) * args.trial_duration
     print(f"wall {wall:.1f} s (babble phase {t_babble - t_start:.1f} s), robot time {sim_s:.1f} s, "
           f"robot/wall {sim_s / wall:.2f}x; retraining {np.mean(train):.2f} s mean, {np.max(train):.2f} s max")
-    out = {"rmse_deg": rm, "worst_deg": worst, "train_s": train, "wall_s": wall, "sim_s": sim_s,
+    print(f"babbling + trials alone: {task_s:.1f} s of robot time in {wall:.1f} s wall = {task_s / wall:.2f}x "
+          f"(the rest of the robot time is idle ticks while the maps train)")
+    out = {"rmse_deg": rm, "worst_deg": worst, "train_s": train, "wall_s": wall, "sim_s": sim_s, "task_s": task_s,
            "babble": b.message, "args": vars(args)}
     if args.oracle:
         plant_sets = {k: _value(v) for k, _, v in (s.partition(":=") for s in args.plant)}

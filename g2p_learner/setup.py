@@ -28,6 +28,7 @@ setup(
             "replay = g2p_learner.replay_node:main",
             "g2p_train_offline = g2p_learner.offline_train:main",
             "report = g2p_learner.report:main",
+            "g2p_stack = g2p_learner.stack_node:main",
         ],
     },
 )

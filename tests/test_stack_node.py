@@ -1,0 +1,75 @@
+"""g2p_stack: the four nodes of the simulated graph in one process, over real DDS."""
+from __future__ import annotations
+
+import sys
+import threading
+
+import pytest
+from conftest import REPO, wait_for
+from rosnode import TestNode
+from sensor_msgs.msg import JointState
+
+from g2p_common.qos import CONTROL, EVENTS
+from g2p_common.timeutil import stamp_to_ns
+from g2p_learner.stack_node import STACK_NODES, parse_nodes
+from g2p_msgs.msg import Activation, TrialResult
+from g2p_msgs.srv import Babble, Refine
+
+PY = sys.executable
+CONFIG = REPO / "config"
+PARAMS = [a for n in STACK_NODES for a in ("--params-file", str(CONFIG / f"{n}.yaml"))]
+
+
+def test_parse_nodes_keeps_start_order_and_refuses_unknown_names():
+    assert parse_nodes("learner,sim_driver") == ("sim_driver", "learner")
+    assert parse_nodes(",".join(reversed(STACK_NODES))) == STACK_NODES
+    with pytest.raises(ValueError, match="unknown node"):
+        parse_nodes("learner,planner")
+    with pytest.raises(ValueError, match="empty"):
+        parse_nodes(" , ")
+
+
+@pytest.mark.ros
+def test_stack_runs_babble_and_a_trial_with_the_contract_names(procs, tmp_path):
+    run = tmp_path / "run.yaml"
+    run.write_text("sim_driver:\n  ros__parameters:\n    seed: 4\n"
+                   f"learner:\n  ros__parameters:\n    seed: 4\n    checkpoint_dir: {tmp_path / 'ck'}\n")
+    stack = procs.start([PY, "-m", "g2p_learner.stack_node", "--ros-args", *PARAMS, "--params-file", str(run)],
+                        name="g2p_stack")
+    with TestNode("stack_probe") as tn:
+        lock = threading.Lock()
+        stamps: list[int] = []
+        acts: dict[int, int] = {}
+        results: list[TrialResult] = []
+
+        def joint(msg: JointState) -> None:
+            with lock:
+                stamps.append(stamp_to_ns(msg.header.stamp))
+
+        def act(msg: Activation) -> None:
+            with lock:
+                acts[stamp_to_ns(msg.header.stamp)] = msg.mode
+
+        tn.node.create_subscription(JointState, "/quad/joint_states", joint, CONTROL)
+        tn.node.create_subscription(Activation, "/quad/activation", act, CONTROL)
+        tn.node.create_subscription(TrialResult, "/g2p/trial_result", results.append, EVENTS)
+        wait_for(lambda: {"sim_driver", "trajectory_generator", "tension_controller", "learner",
+                          "learner_services"} <= set(tn.node.get_node_names()), 30, "the stack's five nodes")
+        babble = tn.call(Babble, "/g2p/babble", Babble.Request(duration=10.0, seed=4), timeout_s=300)
+        assert babble.success, babble.message
+        assert babble.samples > 900
+        refine = tn.call(Refine, "/g2p/refine", Refine.Request(trials=1, trial_duration=4.0), timeout_s=300)
+        assert refine.success, refine.message
+        wait_for(lambda: len(results) >= 1, 30, "a /g2p/trial_result")
+        with lock:
+            seen, answered = list(stamps), dict(acts)
+
+    assert [r.trial for r in refine.results] == [1] and refine.results[0].kind == "trot"
+    assert results[0].rmse_mean == refine.rmse_mean[0]
+    # Lockstep through the one process: every tick answered with one activation of its stamp.
+    assert len(seen) > 1400
+    assert sum(s in answered for s in seen) > 0.99 * len(seen)
+    assert {Activation.BABBLE, Activation.REFINE} <= set(answered.values())
+    assert procs.stop(stack) == 0
+    log = procs.output(stack)
+    assert "'lockstep_timeouts': 0" in log, log[-2000:]
