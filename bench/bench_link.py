@@ -29,13 +29,15 @@ import numpy as np
 from quad_hw_bridge.link import DaqLink, LinkConfig
 from quad_hw_bridge.loopback import free_tcp_endpoint
 from quad_hw_bridge.protocol import U32_UNKNOWN, Counter
+from quad_hw_bridge.realtime import RealtimeRequest, apply_realtime, realtime_context, release_realtime
 
 
-def _daq(state: str, command: str, rate: float) -> subprocess.Popen:
+def _daq(state: str, command: str, rate: float, settings: list[str] = ()) -> subprocess.Popen:
+    extra = [a for s in settings for a in ("--set", s)]
     return subprocess.Popen(
         [sys.executable, "-m", "quad_hw_bridge.daq_server_node", "--no-ros", "--backend", "sim", "--log-level",
          "warning", "--set", f"state_endpoint={state}", "--set", f"command_endpoint={command}",
-         "--set", f"control_rate={rate}"], start_new_session=True)
+         "--set", f"control_rate={rate}", *extra], start_new_session=True)
 
 
 def _stop(p: subprocess.Popen) -> None:
@@ -54,16 +56,25 @@ def _pct(x: list[int]) -> str:
             f"p99.9 {np.percentile(a, 99.9):7.0f} us  max {a.max():7.0f} us  (n={a.size})")
 
 
-def bench_round_trip(seconds: float, rate: float) -> None:
+def bench_round_trip(seconds: float, rate: float, daq_settings: list[str], client_rt: int) -> None:
     state, command = free_tcp_endpoint(), free_tcp_endpoint()
-    daq = _daq(state, command, rate)
-    link = DaqLink(LinkConfig(state, command))
+    daq = _daq(state, command, rate, daq_settings)
+    # The client stands for hw_bridge's link thread: the same real-time settings.
+    sys.setswitchinterval(0.0005)
+    rt = apply_realtime(RealtimeRequest(client_rt, gc_freeze=client_rt > 0), "bench client")
+    print(f"[link] client {rt.summary()}; DAQ settings {' '.join(daq_settings) or 'from its defaults'}")
+    ctx, _ = realtime_context(client_rt, "bench client")
+    link = DaqLink(LinkConfig(state, command), ctx=ctx)
     rtts: list[int] = []
     last_seq = None
     try:
         t_end = None
         v = np.zeros(12)
+        n = 0
         while t_end is None or time.monotonic() < t_end:
+            n += 1
+            if rt.gc_frozen and n % 50 == 0:
+                rt.collect()
             for r in link.poll(0.1):
                 link.send_heartbeat(r.frame)
                 link.send_command(v, r.frame)
@@ -77,7 +88,9 @@ def bench_round_trip(seconds: float, rate: float) -> None:
                 raise RuntimeError("daq_server exited")
     finally:
         link.close()
+        ctx.term()
         _stop(daq)
+        release_realtime(rt)
     f = last_seq
     ticks = f.seq - first.seq + 1
     print(f"[link] {rate:g} Hz, {seconds:g} s: round trip {_pct(rtts)}")
@@ -174,8 +187,12 @@ def main() -> None:
     p.add_argument("--loop-seconds", type=float, default=30.0, help="full-loop measurement length (s)")
     p.add_argument("--control-rate", type=float, default=100.0)
     p.add_argument("--skip-loop", action="store_true")
+    p.add_argument("--daq", action="append", default=[], metavar="NAME=VALUE",
+                   help="daq_server setting for the round-trip test, e.g. rt_priority=0 busy_wait=0 gc_freeze=false")
+    p.add_argument("--client-rt-priority", type=int, default=70,
+                   help="SCHED_FIFO priority of this script's client thread, as hw_bridge's link thread; 0 = off")
     args = p.parse_args()
-    bench_round_trip(args.seconds, args.rate)
+    bench_round_trip(args.seconds, args.rate, args.daq, args.client_rt_priority)
     if not args.skip_loop:
         bench_full_loop(args.loop_seconds, args.control_rate)
 

@@ -14,6 +14,12 @@ daq_server:
     watchdog_timeout: 0.05
     max_voltage: 10.0
     slew_rate: 2000.0
+    # Real time of the loop thread (refusals are logged and counted; the loop runs anyway).
+    rt_priority: 80        # SCHED_FIFO 1-99 (needs root or CAP_SYS_NICE); 0 = off
+    rt_cpu: -1             # pin the loop thread to this CPU; -1 = any
+    lock_memory: false     # mlockall the process
+    gc_freeze: true        # no automatic garbage collection in the loop; young objects collected in slack time
+    busy_wait: 0.0003      # spin the last 0.3 ms before each tick (s); 0 = sleep only
     counts_per_rev: 8192
     zero_offset_counts: [0, 0, 0, 0, 0, 0, 0, 0]
     direction: [1, 1, 1, 1, 1, 1, 1, 1]

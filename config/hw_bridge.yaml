@@ -16,6 +16,11 @@ hw_bridge:
     reconnect_after: 2.0
     request_timeout: 1.0
     diagnostics_period: 1.0
+    # Real time of the link thread (refusals are logged and counted in /diagnostics rt_refused).
+    rt_priority: 70            # SCHED_FIFO 1-99 (needs root or CAP_SYS_NICE); 0 = off
+    rt_cpu: -1                 # pin the link thread to this CPU; -1 = any
+    gc_freeze: true            # no automatic gc; the link thread collects young objects between frames
+    gil_switch_interval: 0.0005  # s a thread may hold the GIL while the link thread waits for it
     curve_enabled: false
     curve_client_secret_file: ""
     curve_server_public_file: ""

@@ -16,9 +16,18 @@ Wiring only; the learning lives in :mod:`g2p_learner.session` (and the modules i
 - All durations are robot time, from the joint-state stamps. Wall time serves only to notice
   a graph that stopped ticking (``stall_timeout``): the call then fails with a reason, and
   what was learned before stays.
+- ``pause_while_training`` (default on): where the driver serves ``/quad/pause`` (sim_driver),
+  the tick that ends a phase also asks the driver to pause, before its activation goes out,
+  so that robot time stands still from that tick while the maps train; the driver is resumed
+  once the next trial is armed (or the call ends), so that trial starts at the next tick. The
+  robot time of a run is then babbling plus trials, whatever the wall time of training, the
+  ticks do not compete with training for the interpreter, and in lockstep the run does not
+  depend on how fast the machine trains. Without ``/quad/pause`` (hw_bridge: the real robot
+  cannot stop time) the ticks are answered IDLE during training, as with the option off.
 
 Parameters: every field of :class:`g2p_learner.session.LearnerConfig`, plus
-``stall_timeout`` (wall s without a tick before a running call gives up).
+``stall_timeout`` (wall s without a tick before a running call gives up) and
+``pause_while_training``.
 """
 from __future__ import annotations
 
@@ -32,6 +41,7 @@ import numpy as np
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool
 from trajectory_msgs.msg import JointTrajectory
 
 from g2p_common.names import JOINT_NAMES, N_JOINTS
@@ -62,6 +72,9 @@ class LearnerNodeConfig(LearnerConfig):
 
     stall_timeout: float = field(default=30.0, metadata={
         "doc": "wall s without a joint state before a running babble/refine call gives up", "dynamic": True})
+    pause_while_training: bool = field(default=True, metadata={
+        "doc": "pause the simulation (/quad/pause, where served) from a phase's last tick until the maps are "
+               "trained", "dynamic": True})
 
 
 def _validate(cfg: LearnerNodeConfig) -> None:
@@ -102,6 +115,9 @@ class LearnerNode(Node):
         self._srv_node = Node("learner_services", context=self.context)
         self._srv_node.create_service(Babble, "/g2p/babble", self._on_babble)
         self._srv_node.create_service(Refine, "/g2p/refine", self._on_refine)
+        self._pause_client = self._srv_node.create_client(SetBool, "/quad/pause")
+        self._paused_sim = False  # this node paused the driver and has not resumed it yet
+        self._pause_lock = threading.Lock()  # a phase's end and the pause it asks for, as one step
         self._srv_lock = threading.Lock()
         self._srv_executor = SingleThreadedExecutor(context=self.context)
         self._srv_executor.add_node(self._srv_node)
@@ -126,7 +142,11 @@ class LearnerNode(Node):
         if q is None:
             act, mode, trial, desired = np.zeros(12), 0, 0, None
         else:
-            act, mode, trial, desired = self.session.tick(stamp_to_ns(stamp) * 1e-9, q)
+            with self._pause_lock:
+                busy = self.session.busy
+                act, mode, trial, desired = self.session.tick(stamp_to_ns(stamp) * 1e-9, q)
+                if busy and not self.session.busy:
+                    self._pause_sim()  # before the activation, so the driver pauses at this tick
         out = self._act_msg
         out.header.stamp = stamp
         out.activation = act.tolist()
@@ -171,6 +191,21 @@ class LearnerNode(Node):
         self._task_kind = sampler.kind or "task"
         self.get_logger().info(f"task {self._task_kind!r}: period {sampler.period_s:g} s, {sampler.n} points")
 
+    # ------------------------------------------------------------------ pausing the simulation
+    def _pause_sim(self) -> None:
+        """A phase just ended: pause the driver while the maps train (if wanted and served)."""
+        if not self._params.config.pause_while_training or not self._pause_client.service_is_ready():
+            return
+        self._pause_client.call_async(SetBool.Request(data=True))
+        self._paused_sim = True
+
+    def _resume_sim(self) -> None:
+        """Resume the driver if this node paused it (requests go in order, so after the pause)."""
+        with self._pause_lock:
+            if self._paused_sim:
+                self._paused_sim = False
+                self._pause_client.call_async(SetBool.Request(data=False))
+
     # ------------------------------------------------------------------ services
     def _spin_services(self) -> None:
         while self.context.ok():
@@ -207,6 +242,7 @@ class LearnerNode(Node):
                 return response
             out = self.session.finish_babble(phase)
             self._checkpoint()
+            self._resume_sim()
             response.success = True
             response.samples = out.samples
             response.train_loss = out.train_loss
@@ -216,6 +252,7 @@ class LearnerNode(Node):
         except RequestError as exc:
             response.success, response.message = False, str(exc)
         finally:
+            self._resume_sim()
             self._srv_lock.release()
         self.get_logger().info(f"babble: {'ok' if response.success else 'refused'}: {response.message}")
         return response
@@ -230,6 +267,7 @@ class LearnerNode(Node):
             response.success, response.message = False, str(exc)
         finally:
             self.session.release_hold()  # between calls the legs get zero activation
+            self._resume_sim()
             self._srv_lock.release()
         self.get_logger().info(f"refine: {'ok' if response.success else 'stopped'}: {response.message}")
         return response
@@ -251,6 +289,7 @@ class LearnerNode(Node):
         for k in range(n):
             sampler, kind = self._sampler, self._task_kind
             phase = self.session.begin_trial(duration, sampler.sample, kind, sampler.period_s)
+            self._resume_sim()  # paused after the previous phase: this trial starts at the next tick
             why = self._wait_phase(phase)
             if why:
                 response.success = False

@@ -20,6 +20,7 @@ import yaml
 
 from g2p_common.names import JOINT_NAMES, N_JOINTS, N_TENDONS, TENDON_NAMES
 from quad_hw_bridge.calibration import EncoderCalibration
+from quad_hw_bridge.realtime import RealtimeRequest
 from quad_hw_bridge.safety import JointRange, VoltageLimits
 
 BACKENDS = ("sim", "nidaqmx")
@@ -55,6 +56,14 @@ class DaqServerConfig:
     curve_enabled: bool = field(default=False, metadata=_doc("encrypt and authenticate the link with CURVE"))
     curve_server_secret_file: str = field(default="", metadata=_doc("the server's .key_secret certificate"))
     curve_clients_dir: str = field(default="", metadata=_doc("folder of allowed clients' .key files ('': any)"))
+    # --- real time (the loop thread; each refusal is logged and counted, the loop runs anyway) ---
+    rt_priority: int = field(default=80, metadata=_doc("SCHED_FIFO priority 1-99 of the loop thread; 0 = off"))
+    rt_cpu: int = field(default=-1, metadata=_doc("pin the loop thread to this CPU; -1 = any"))
+    lock_memory: bool = field(default=False, metadata=_doc("mlockall the process (no page faults in the loop)"))
+    gc_freeze: bool = field(default=True, metadata=_doc("freeze the objects made at start and collect only "
+                                                        "young ones, in the loop's slack time"))
+    busy_wait: float = field(default=0.0003, metadata=_doc("spin this long before each tick instead of "
+                                                           "sleeping (s); 0 = sleep only"))
     # --- sim backend (hardware-in-the-loop stand-in) ---
     seed: int = field(default=0, metadata=_doc("seed of the simulated plant and of the emulated network"))
     physics_dt: float = field(default=0.001, metadata=_doc("physics step of the simulated plant (s)"))
@@ -96,6 +105,9 @@ class DaqServerConfig:
     def calibration(self) -> EncoderCalibration:
         return EncoderCalibration(self.counts_per_rev, tuple(self.zero_offset_counts), tuple(self.direction))
 
+    def realtime(self) -> RealtimeRequest:
+        return RealtimeRequest(self.rt_priority, self.rt_cpu, self.lock_memory, self.gc_freeze)
+
     def limits(self) -> VoltageLimits:
         return VoltageLimits(self.max_voltage, self.slew_rate)
 
@@ -122,6 +134,9 @@ def validate(cfg: DaqServerConfig) -> None:
     if not (0.0 < cfg.watchdog_timeout <= 1.0):
         raise ValueError(f"watchdog_timeout must be in (0, 1] s, got {cfg.watchdog_timeout}")
     cfg.limits()
+    cfg.realtime().validate()
+    if not (math.isfinite(cfg.busy_wait) and 0.0 <= cfg.busy_wait < cfg.period_s / 2):
+        raise ValueError(f"busy_wait must be in [0, control period / 2) s, got {cfg.busy_wait}")
     cfg.calibration()
     cfg.joint_range()
     if cfg.curve_enabled and not cfg.curve_server_secret_file:

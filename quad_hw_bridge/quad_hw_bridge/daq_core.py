@@ -45,6 +45,7 @@ from quad_hw_bridge.protocol import (
     decode_command,
     encode_state,
 )
+from quad_hw_bridge.realtime import RealtimeState, apply_realtime, realtime_context, release_realtime, wait_until
 from quad_hw_bridge.safety import VoltageLimiter, Watchdog
 from quad_hw_bridge.transport import ServerCurve, ServerSockets
 
@@ -117,6 +118,7 @@ class DaqStats:
 
     counters: np.ndarray = field(default_factory=lambda: np.zeros(len(Counter), dtype=np.int64))
     rejected_by_reason: dict[str, int] = field(default_factory=dict)
+    rt_refused: int = 0  # real-time settings the OS refused (each logged at start)
     link_rtt_ns: int = U32_UNKNOWN
     loop_latency_ns: int = U32_UNKNOWN
     ticks: int = 0
@@ -144,7 +146,10 @@ class DaqServer:
         self.cfg = cfg
         self._clock_ns = clock_ns
         self._own_ctx = ctx is None
-        self.ctx = ctx or zmq.Context()
+        self._ctx_refused: list[str] = []
+        if ctx is None:  # our own: its I/O threads at the loop's priority
+            ctx, self._ctx_refused = realtime_context(cfg.rt_priority, "DAQ ZeroMQ", log)
+        self.ctx = ctx
         self.session = random.SystemRandom().randrange(1, 0xFFFFFFFF)
         self.period_ns = round(1e9 / cfg.control_rate)
         self.calib = cfg.calibration()
@@ -163,6 +168,7 @@ class DaqServer:
         self._stop = threading.Event()
         self._local_estop: str | None = None
         self._peers = 0
+        self.rt = RealtimeState()
         seed = int(cfg.seed)
         self._emu_out = LinkEmulator(cfg.latency, cfg.jitter, cfg.loss, seed * 2 + 1)
         self._emu_in = LinkEmulator(cfg.latency, cfg.jitter, cfg.loss, seed * 2 + 2)
@@ -194,8 +200,17 @@ class DaqServer:
         self._local_estop = why
 
     def run(self, max_ticks: int | None = None) -> None:
-        """Run until :meth:`stop` (or ``max_ticks`` ticks), then close everything."""
+        """Run until :meth:`stop` (or ``max_ticks`` ticks), then close everything.
+
+        The calling thread becomes the loop thread: it gets the configured real-time
+        settings (``rt_priority``, ``rt_cpu``, ``lock_memory``, ``gc_freeze``) first.
+        """
         try:
+            self.rt = apply_realtime(self.cfg.realtime(), "DAQ loop thread", log)
+            self.rt.refused += self._ctx_refused
+            self.stats.rt_refused = len(self.rt.refused)
+            busy_ns = round(self.cfg.busy_wait * 1e9)
+            collect_every = max(1, round(self.cfg.control_rate / 10))  # young gc 10 times a second
             next_tick_ns = self._clock_ns()
             while not self._stop.is_set():
                 now_ns = self._clock_ns()
@@ -211,14 +226,15 @@ class DaqServer:
                         next_tick_ns = now_ns + self.period_ns  # skip, do not burst to catch up
                     if max_ticks is not None and self.stats.ticks >= max_ticks:
                         break
+                    if self.stats.ticks % collect_every == 0:
+                        self.rt.collect()  # after the state went out: the loop's slack time
                     continue
                 wake_ns = next_tick_ns
                 for emu in (self._emu_in, self._emu_out):
                     r = emu.next_release_s()
                     if r is not None:
                         wake_ns = min(wake_ns, int(r * 1e9))
-                timeout_ms = max(0.0, (wake_ns - now_ns) / 1e6)
-                events = dict(self._poller.poll(timeout=min(timeout_ms, 100.0)))
+                events = wait_until(self._poller, wake_ns, busy_ns, self._clock_ns)
                 now_ns = self._clock_ns()
                 if now_ns >= next_tick_ns and self.backend.samples_on_schedule:
                     # Woken late: sample first, so that the plant is read at the scheduled
@@ -238,6 +254,7 @@ class DaqServer:
                         self._send(frame)
         finally:
             self.close()
+            release_realtime(self.rt)  # the thread may live on (a ROS node, a test)
 
     def close(self) -> None:
         """Zero the motors, close the backend and the sockets. Safe to call twice."""
@@ -254,7 +271,10 @@ class DaqServer:
             self.sockets.close()
             if self._own_ctx:
                 self.ctx.term()
-        log.info("DAQ server session %08x stopped after %d ticks; motors at zero", self.session, self.stats.ticks)
+        log.info("DAQ server session %08x stopped after %d ticks (%d missed deadlines, %d overruns, %d real-time "
+                 "settings refused); motors at zero", self.session, self.stats.ticks,
+                 self.stats.counters[Counter.MISSED_DEADLINES], self.stats.counters[Counter.OVERRUNS],
+                 self.stats.rt_refused)
 
     # --- the tick ---------------------------------------------------------------------------
     def _tick(self, now_ns: int, scheduled_ns: int | None = None) -> None:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import collections
 import math
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -39,6 +40,7 @@ from quad_hw_bridge.calibration import EncoderCalibration
 from quad_hw_bridge.daq_config import DEFAULT_COMMAND_ENDPOINT, DEFAULT_STATE_ENDPOINT
 from quad_hw_bridge.link import DaqLink, LinkConfig
 from quad_hw_bridge.protocol import Counter, Fault, Request, StateFrame
+from quad_hw_bridge.realtime import RealtimeRequest, RealtimeState, apply_realtime, realtime_context
 from quad_hw_bridge.safety import VoltageLimiter, VoltageLimits
 from quad_hw_bridge.tension_pi import MOTOR_NM_PER_A, SPOOL_RADIUS_M
 from quad_hw_bridge.transport import ClientCurve
@@ -67,6 +69,12 @@ class BridgeConfig:
     diagnostics_period: float = field(default=1.0, metadata=_doc("period of /diagnostics (s)"))
     motor_nm_per_a: float = field(default=MOTOR_NM_PER_A, metadata=_doc("torque constant, for current sensing"))
     spool_radius_m: float = field(default=SPOOL_RADIUS_M, metadata=_doc("spool radius, for current sensing (m)"))
+    rt_priority: int = field(default=70, metadata=_doc("SCHED_FIFO priority 1-99 of the link thread; 0 = off"))
+    rt_cpu: int = field(default=-1, metadata=_doc("pin the link thread to this CPU; -1 = any"))
+    gc_freeze: bool = field(default=True, metadata=_doc("no automatic gc; young objects collected by the link "
+                                                        "thread between frames"))
+    gil_switch_interval: float = field(default=0.0005, metadata=_doc(
+        "sys.setswitchinterval (s): how long the link thread may wait for the GIL held by another thread"))
     curve_enabled: bool = field(default=False, metadata=_doc("encrypt and authenticate the link with CURVE"))
     curve_client_secret_file: str = field(default="", metadata=_doc("this client's .key_secret certificate"))
     curve_server_public_file: str = field(default="", metadata=_doc("the DAQ server's public .key certificate"))
@@ -86,6 +94,9 @@ def validate_bridge_config(cfg: BridgeConfig) -> None:
     if cfg.curve_enabled and not (cfg.curve_client_secret_file and cfg.curve_server_public_file):
         raise ValueError("curve_enabled needs curve_client_secret_file and curve_server_public_file "
                          "(make keys with python -m quad_hw_bridge.curve_keys DIR)")
+    RealtimeRequest(cfg.rt_priority, cfg.rt_cpu).validate()
+    if not 1e-5 <= cfg.gil_switch_interval <= 0.1:
+        raise ValueError(f"gil_switch_interval must be in [1e-5, 0.1] s, got {cfg.gil_switch_interval}")
     if not (cfg.motor_nm_per_a > 0 and cfg.spool_radius_m > 0):
         raise ValueError("motor_nm_per_a and spool_radius_m must be > 0")
 
@@ -112,13 +123,15 @@ class HwBridgeNode(Node):
         self.clock_map = DaqClockMap()
         self.limiter = VoltageLimiter(VoltageLimits(cfg.max_voltage, cfg.slew_rate), max_dt_s=1.0 / cfg.control_rate)
         curve = ClientCurve(cfg.curve_client_secret_file, cfg.curve_server_public_file) if cfg.curve_enabled else None
+        # The link's ZeroMQ I/O threads run at the link thread's priority (if permitted).
+        self._zmq_ctx, self._ctx_refused = realtime_context(cfg.rt_priority, "hw_bridge ZeroMQ")
         self.link = DaqLink(LinkConfig(cfg.state_endpoint, cfg.command_endpoint, curve,
-                                       cfg.silence_timeout, cfg.reconnect_after))
+                                       cfg.silence_timeout, cfg.reconnect_after), ctx=self._zmq_ctx)
         self._estop = False
         self._by_stamp: collections.OrderedDict[int, StateFrame] = collections.OrderedDict()
         self._stamp_lock = threading.Lock()
         self._counts = dict.fromkeys(("states", "published", "commands", "rejected_commands", "unmatched_commands",
-                                      "daq_sessions", "link_downs"), 0)
+                                      "daq_sessions", "link_downs", "rt_refused"), 0)
         self._warned: set[str] = set()
         self._link_was_up = False
         self._last_log_s: dict[str, float] = {}
@@ -134,6 +147,8 @@ class HwBridgeNode(Node):
         self.create_service(Trigger, "/quad/step", self._on_step, callback_group=services)
         self.create_timer(cfg.diagnostics_period, self._publish_diagnostics, callback_group=services)
 
+        sys.setswitchinterval(cfg.gil_switch_interval)
+        self._rt = RealtimeState()
         self._running = True
         self._thread = threading.Thread(target=self._receive_loop, name="daq_link", daemon=True)
         self._thread.start()
@@ -142,7 +157,19 @@ class HwBridgeNode(Node):
 
     # --- DAQ -> ROS -----------------------------------------------------------------------
     def _receive_loop(self) -> None:
+        cfg = self._params.config
+        self._rt = apply_realtime(RealtimeRequest(cfg.rt_priority, cfg.rt_cpu, gc_freeze=cfg.gc_freeze),
+                                  "hw_bridge link thread")
+        self._rt.refused += self._ctx_refused
+        (self.get_logger().warning if self._rt.refused else self.get_logger().info)(
+            f"link thread {self._rt.summary()}")
+        self._counts["rt_refused"] = len(self._rt.refused)
+        next_collect_s = time.monotonic()
         while self._running:
+            now_s = time.monotonic()
+            if now_s >= next_collect_s:  # between frames: the link's slack time
+                self._rt.collect()
+                next_collect_s = now_s + 0.1
             try:
                 received = self.link.poll(0.05)
             except Exception as exc:  # a socket error must not kill the thread silently
@@ -321,6 +348,7 @@ class HwBridgeNode(Node):
         self._running = False
         self._thread.join(2.0)
         self.link.close()
+        self._zmq_ctx.term()
         self.get_logger().info(f"hw_bridge stopping: {self._counts}, link {self.link.stats}")
 
 
