@@ -52,3 +52,4 @@ learner:
     checkpoint_dir: ""  # checkpoint folder ('' = none)
     resume: false  # continue from the checkpoint in checkpoint_dir
     stall_timeout: 30.0  # wall s without a joint state before a running babble/refine call gives up (run time)
+    pause_while_training: true  # pause the simulation (/quad/pause, where served) from a phase's last tick until the maps are trained (run time)

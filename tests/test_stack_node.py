@@ -1,8 +1,10 @@
 """g2p_stack: the four nodes of the simulated graph in one process, over real DDS."""
 from __future__ import annotations
 
+import re
 import sys
 import threading
+import time
 
 import pytest
 from conftest import REPO, wait_for
@@ -38,13 +40,13 @@ def test_stack_runs_babble_and_a_trial_with_the_contract_names(procs, tmp_path):
                         name="g2p_stack")
     with TestNode("stack_probe") as tn:
         lock = threading.Lock()
-        stamps: list[int] = []
+        stamps: list[tuple[int, float]] = []
         acts: dict[int, int] = {}
         results: list[TrialResult] = []
 
         def joint(msg: JointState) -> None:
             with lock:
-                stamps.append(stamp_to_ns(msg.header.stamp))
+                stamps.append((stamp_to_ns(msg.header.stamp), time.monotonic()))
 
         def act(msg: Activation) -> None:
             with lock:
@@ -68,8 +70,15 @@ def test_stack_runs_babble_and_a_trial_with_the_contract_names(procs, tmp_path):
     assert results[0].rmse_mean == refine.rmse_mean[0]
     # Lockstep through the one process: every tick answered with one activation of its stamp.
     assert len(seen) > 1400
-    assert sum(s in answered for s in seen) > 0.99 * len(seen)
+    assert sum(s in answered for s, _ in seen) > 0.99 * len(seen)
     assert {Activation.BABBLE, Activation.REFINE} <= set(answered.values())
+    # pause_while_training: the tick that ends babbling paused the driver, so the next tick came
+    # only after the maps were trained (without the pause it follows within milliseconds).
+    train_s = float(re.search(r"in ([0-9.]+) s$", babble.message).group(1))
+    last_babble = max(i for i, (s, _) in enumerate(seen) if answered.get(s) == Activation.BABBLE)
+    end, after = seen[last_babble + 1], seen[last_babble + 2]
+    assert answered[end[0]] == Activation.IDLE
+    assert after[1] - end[1] >= 0.9 * train_s > 0, (after[1] - end[1], train_s)
     assert procs.stop(stack) == 0
     log = procs.output(stack)
     assert "'lockstep_timeouts': 0" in log, log[-2000:]
