@@ -3,7 +3,15 @@ import numpy as np
 import pytest
 
 from g2p_common.names import N_JOINTS, N_TENDONS, leg_joint_indices, leg_tendon_indices
-from g2p_learner.dataset import Dataset, Segment, Smoothing, Weighting, differentiate, pairs_from_stream
+from g2p_learner.dataset import (
+    Dataset,
+    Segment,
+    Smoothing,
+    Weighting,
+    differentiate,
+    pairs_from_stream,
+    split_at_gaps,
+)
 
 
 def _record(n: int = 500, dt: float = 0.01, seed: int = 0):
@@ -100,6 +108,20 @@ def test_records_with_gaps_are_split():
     with pytest.raises(ValueError, match="without gaps"):
         short = np.r_[0:6, 40:46, 80:86]  # three stretches of 6 ticks, each shorter than a window
         ds.append(Segment("trial", 1, t[short], q[short], act[short]))
+
+
+def test_software_timed_jitter_is_cut_at_short_steps_too():
+    # Hardware sampled by a software-timed loop: each sample a little off the grid, and two
+    # served 6 ms late (a 16 ms step, then a 4 ms one). quad_hw_bridge's nidaqmx backend stamps so.
+    t, q, act, _ = _record(300)
+    rng = np.random.default_rng(3)
+    t = t + rng.uniform(-0.001, 0.001, t.size)
+    t[[100, 200]] += 0.006
+    with pytest.raises(ValueError, match="not uniform"):
+        differentiate(t, q, Smoothing(9, 3))  # the whole record is refused as before
+    assert split_at_gaps(t) == [(0, 100), (100, 101), (101, 200), (200, 201), (201, 300)]
+    ds = Dataset(smoothing=Smoothing(9, 3))
+    assert ds.append(Segment("babble", 0, t, q, act)) == (100 - 8) + 2 * (99 - 8)
 
 
 def test_samples_against_the_babbling_ends_get_no_weight():

@@ -120,7 +120,12 @@ def differentiate(t_s: np.ndarray, q: np.ndarray, smoothing: Smoothing) -> tuple
 
 
 def split_at_gaps(t_s: np.ndarray, factor: float = 1.5) -> list[tuple[int, int]]:
-    """Index ranges [a, b) of a record's stretches whose steps stay below ``factor`` x the median step.
+    """Index ranges [a, b) of a record's stretches whose steps stay within ``factor`` of the median step.
+
+    A step longer than ``factor`` x the median (a gap) or shorter than ``2 - factor`` x the
+    median (a late sample followed by one on time, as software-timed sampling on hardware
+    gives) ends a stretch; with the default 1.5 every stretch passes :func:`differentiate`'s
+    uniformity check (each step within half a period of the median).
 
     Raises:
         ValueError: if the times do not increase strictly.
@@ -131,7 +136,8 @@ def split_at_gaps(t_s: np.ndarray, factor: float = 1.5) -> list[tuple[int, int]]
     dt = np.diff(t_s)
     if np.any(dt <= 0):
         raise ValueError("sample times must increase strictly")
-    cuts = np.flatnonzero(dt > factor * np.median(dt)) + 1
+    med = np.median(dt)
+    cuts = np.flatnonzero(np.abs(dt - med) > (factor - 1.0) * med) + 1
     edges = [0, *cuts.tolist(), t_s.size]
     return list(itertools.pairwise(edges))
 
