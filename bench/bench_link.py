@@ -29,7 +29,7 @@ import numpy as np
 from quad_hw_bridge.link import DaqLink, LinkConfig
 from quad_hw_bridge.loopback import free_tcp_endpoint
 from quad_hw_bridge.protocol import U32_UNKNOWN, Counter
-from quad_hw_bridge.realtime import RealtimeRequest, apply_realtime, realtime_context, release_realtime
+from quad_hw_bridge.realtime import RealtimeRequest, apply_realtime, fifo_argv, realtime_context, release_realtime
 
 
 def _daq(state: str, command: str, rate: float, settings: list[str] = ()) -> subprocess.Popen:
@@ -126,22 +126,32 @@ def _stand_in_learner(stop: threading.Event) -> None:
     rclpy.try_shutdown()
 
 
-def bench_full_loop(seconds: float, rate: float) -> None:
+def bench_full_loop(seconds: float, rate: float, node_rt: dict[str, int], node_nice: dict[str, int]) -> None:
     state, command = free_tcp_endpoint(), free_tcp_endpoint()
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
            "ROS_DOMAIN_ID": os.environ.get("ROS_DOMAIN_ID", str(40 + os.getpid() % 40))}
     os.environ.update(env)
     procs = [_daq(state, command, rate)]
     ros = ["--ros-args", "-p", "use_sim_time:=false"]
-    procs.append(subprocess.Popen([sys.executable, "-m", "quad_hw_bridge.hw_bridge_node", "--ros-args",
+    def rt(name: str, argv: list[str]) -> list[str]:
+        out, why = fifo_argv(node_rt.get(name, 0), argv)
+        policy = f"SCHED_FIFO {node_rt[name]}" if out[0] == "chrt" else f"normal policy{f' ({why})' if why else ''}"
+        if node_nice.get(name):
+            out = ["nice", "-n", str(node_nice[name]), *out]
+            policy += f", nice {node_nice[name]}"
+        print(f"[loop] {name}: {policy}")
+        return out
+
+    procs.append(subprocess.Popen(rt("hw_bridge", [sys.executable, "-m", "quad_hw_bridge.hw_bridge_node", "--ros-args",
                                    "-p", f"state_endpoint:={state}", "-p", f"command_endpoint:={command}",
-                                   "-p", f"control_rate:={rate}"], env=env, start_new_session=True))
-    procs.append(subprocess.Popen([sys.executable, "-m", "quad_hw_bridge.tension_controller_node", *ros],
+                                   "-p", f"control_rate:={rate}"]), env=env, start_new_session=True))
+    procs.append(subprocess.Popen(rt("tension_controller",
+                                     [sys.executable, "-m", "quad_hw_bridge.tension_controller_node", *ros]),
                                   env=env, start_new_session=True))
     stop = threading.Event()
     has_learner = importlib.util.find_spec("g2p_learner.learner_node") is not None
     if has_learner:
-        procs.append(subprocess.Popen([sys.executable, "-m", "g2p_learner.learner_node", *ros], env=env,
+        procs.append(subprocess.Popen(rt("learner", [sys.executable, "-m", "g2p_learner.learner_node", *ros]), env=env,
                                       start_new_session=True))
         who = "learner node"
     else:
@@ -191,10 +201,17 @@ def main() -> None:
                    help="daq_server setting for the round-trip test, e.g. rt_priority=0 busy_wait=0 gc_freeze=false")
     p.add_argument("--client-rt-priority", type=int, default=70,
                    help="SCHED_FIFO priority of this script's client thread, as hw_bridge's link thread; 0 = off")
+    p.add_argument("--node-rt", action="append", default=[], metavar="NODE=PRIO",
+                   help="start hw_bridge, tension_controller or learner under chrt -f PRIO (all its threads)")
+    p.add_argument("--node-nice", action="append", default=[], metavar="NODE=NICE",
+                   help="start hw_bridge, tension_controller or learner under nice -n NICE (e.g. -10)")
     args = p.parse_args()
     bench_round_trip(args.seconds, args.rate, args.daq, args.client_rt_priority)
     if not args.skip_loop:
-        bench_full_loop(args.loop_seconds, args.control_rate)
+        def pairs(items: list[str]) -> dict[str, int]:
+            return {name: int(v) for name, _, v in (item.partition("=") for item in items)}
+
+        bench_full_loop(args.loop_seconds, args.control_rate, pairs(args.node_rt), pairs(args.node_nice))
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ from __future__ import annotations
 import gc
 import logging
 import os
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -191,6 +192,23 @@ def realtime_context(priority: int, who: str = "ZeroMQ", logger: logging.Logger 
     ctx.set(zmq.THREAD_SCHED_POLICY, os.SCHED_FIFO)
     ctx.set(zmq.THREAD_PRIORITY, priority)
     return ctx, []
+
+
+def fifo_argv(priority: int, argv: list[str]) -> tuple[list[str], str | None]:
+    """``argv`` started under ``chrt -f priority`` (every thread of the process at that priority).
+
+    Returns:
+        (the command line, None) or, if the OS would refuse the priority or there is no
+        ``chrt``, (``argv`` unchanged, the reason); priority 0 gives (``argv``, None).
+    """
+    if not priority:
+        return list(argv), None
+    why = fifo_refusal(priority)
+    if why is None and shutil.which("chrt") is None:
+        why = "no chrt command (util-linux) to start the process with SCHED_FIFO"
+    if why is not None:
+        return list(argv), why
+    return ["chrt", "-f", str(priority), *argv], None
 
 
 def release_realtime(st: RealtimeState) -> None:
