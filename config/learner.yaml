@@ -46,6 +46,10 @@ learner:
     start_blend: 2.0  # blend from the starting pose into the task (s) (run time)
     end_blend: 2.0  # after a trial, blend to the task's centre pose over this long (s); held there between trials (run time)
     knee_gain: 1.0  # factor on kp, kv, ki at the knees (run time)
+    recover: true  # with feedback: a leg stuck far from its reference babbles free, then blends back into the task (run time)
+    stuck_error: 0.3  # error that counts as stuck (rad) (run time)
+    stuck_time: 0.5  # how long a leg is stuck before it recovers (s) (run time)
+    recover_max: 2.0  # longest babbling of one recovery (s) (run time)
     clip_inputs: true  # clip map inputs to their babbling range
     clip_margin: 0.0  # widen the clipping range by this fraction of its span
     clip_quantile: 0.01  # the clipping range spans these quantiles of the babbling inputs (0 = min..max)

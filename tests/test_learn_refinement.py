@@ -99,3 +99,74 @@ def test_trial_log_segment_and_rmse():
 def test_bad_gains_refused():
     with pytest.raises(ValueError, match="kp"):
         FeedbackConfig(kp=-1.0).validate()
+
+
+class _Babble:
+    """A babbling schedule stand-in that gives a recognisable activation and records its calls."""
+
+    def __init__(self):
+        self.calls = []
+
+    def activation(self, t_s):
+        self.calls.append(t_s)
+        return np.full(12, 0.77)
+
+
+def _still(t):
+    return np.full(8, 0.5), np.zeros(8), np.zeros(8)
+
+
+def test_a_stuck_leg_babbles_free_then_blends_back_into_the_task():
+    fb = FeedbackConfig(kp=100.0, kv=10.0, start_blend_s=1.0, stuck_error=0.3, stuck_time_s=0.5, recover_max_s=2.0)
+    ends = np.tile([[-1.0, 1.0]], (8, 1))  # inner part: -0.7 .. 0.7
+    babble = _Babble()
+    ctl = TrialController(_Probe(), _still, fb, dt_s=0.01, lead_s=0.0, joint_ends=ends, babble=babble)
+    q = np.full(8, 0.5)
+    act, _ = ctl.step(0.0, q)
+    q_stuck = q.copy()
+    q_stuck[2:4] = 0.95  # leg fr pressed against its ends, 0.45 rad from its reference
+    t, acts = 0.0, []
+    for _ in range(300):
+        t += 0.01
+        act, _ = ctl.step(t, q_stuck)
+        acts.append(act)
+    acts = np.array(acts)
+    fr = slice(3, 6)  # fr's tendons
+    assert ctl.recoveries >= 1
+    assert np.all(acts[:45, fr] == 0.5)  # stuck, but not yet for 0.5 s: the maps' answer
+    assert np.all(acts[60:150, fr] == 0.77)  # then babbling, for up to recover_max_s
+    np.testing.assert_array_equal(np.delete(acts, [3, 4, 5], axis=1), 0.5)  # the other legs never babble
+    # Still outside the inner part after recover_max_s: the leg gives up for now and follows again,
+    # its reference starting where it is.
+    n_calls = len(babble.calls)
+    assert n_calls > 0
+    q_free = q.copy()
+    q_free[2:4] = 0.6
+    ctl2 = TrialController(_Probe(), _still, fb, dt_s=0.01, lead_s=0.0, joint_ends=ends, babble=_Babble())
+    ctl2.step(0.0, q)
+    t = 0.0
+    for _ in range(120):  # 1.2 s stuck: a recovery starts
+        t += 0.01
+        ctl2.step(t, q_stuck)
+    assert ctl2.recoveries == 1
+    for _ in range(30):  # back in the inner part: the recovery ends, the reference restarts from there
+        t += 0.01
+        act, _ = ctl2.step(t, q_free)
+    assert np.all(act[3:6] == 0.5)
+    ref = ctl2.reference(t)[0][2:4]
+    assert np.all((ref > 0.52) & (ref < 0.65))  # on its way from where the leg came free to the task
+    np.testing.assert_allclose(ctl2.reference(t + 1.0)[0][2:4], 0.5, atol=1e-9)  # the task again after the blend
+    assert ctl2.recoveries == 1 and ctl2.recovery_s > 0
+
+
+def test_no_recovery_without_feedback_or_when_switched_off():
+    ends = np.tile([[-1.0, 1.0]], (8, 1))
+    for fb in (FeedbackConfig(enabled=False, start_blend_s=0.0), FeedbackConfig(recover=False, start_blend_s=0.0)):
+        babble = _Babble()
+        ctl = TrialController(_Probe(), _still, fb, dt_s=0.01, lead_s=0.0, joint_ends=ends, babble=babble)
+        for k in range(300):
+            act, _ = ctl.step(k * 0.01, np.full(8, 0.95))
+        assert ctl.recoveries == 0 and not babble.calls
+        np.testing.assert_array_equal(act, 0.5)
+    with pytest.raises(ValueError, match="stuck_error"):
+        FeedbackConfig(stuck_error=0.0).validate()

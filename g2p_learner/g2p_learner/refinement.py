@@ -64,6 +64,15 @@ class FeedbackConfig:
             the trial (s, 0 = none).
         knee_gain: factor on kp, kv and ki at the knees (the distal joints carry less inertia, so the
             same acceleration gains give them a softer hold).
+        recover: with feedback, a leg whose joint stays farther than ``stuck_error`` from its
+            reference for ``stuck_time_s`` (pressed on a hard stop, where the maps have no data and
+            answer with what pushes it there) babbles until its joints are back in the inner part of
+            their babbling range, at most ``recover_max_s``; its reference then blends from where
+            it is into the task again, over ``start_blend_s``. Those ticks are recorded and learned
+            from like the others, and scored like the others.
+        stuck_error: see ``recover`` (rad).
+        stuck_time_s: see ``recover`` (s).
+        recover_max_s: longest babbling of one recovery (s).
     """
 
     enabled: bool = True
@@ -80,6 +89,10 @@ class FeedbackConfig:
     start_blend_s: float = 2.0
     knee_gain: float = 1.0
     end_blend_s: float = 2.0
+    recover: bool = True
+    stuck_error: float = 0.3
+    stuck_time_s: float = 0.5
+    recover_max_s: float = 2.0
 
     def validate(self) -> None:
         for name in ("kq", "kq_i", "kp", "kv", "kp_vel", "ki", "integral_limit", "knee_gain", "measured_band"):
@@ -90,6 +103,10 @@ class FeedbackConfig:
             raise ValueError(f"end_blend_s must be >= 0, got {self.end_blend_s}")
         if not (np.isfinite(self.start_blend_s) and self.start_blend_s >= 0):
             raise ValueError(f"start_blend_s must be >= 0, got {self.start_blend_s}")
+        for name in ("stuck_error", "stuck_time_s", "recover_max_s"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"feedback {name} must be finite and > 0, got {v}")
         if not self.velocity_cutoff_hz > 0:
             raise ValueError(f"velocity_cutoff_hz must be > 0, got {self.velocity_cutoff_hz}")
 
@@ -150,7 +167,8 @@ class TrialController:
     """
 
     def __init__(self, maps: InverseMaps, sample, feedback: FeedbackConfig, dt_s: float, lead_s: float,
-                 duration_s: float = float("inf"), period_s: float | None = None) -> None:
+                 duration_s: float = float("inf"), period_s: float | None = None,
+                 joint_ends: np.ndarray | None = None, babble=None) -> None:
         feedback.validate()
         self.maps = maps
         self.sample = sample
@@ -168,6 +186,19 @@ class TrialController:
             self.centre = None
         self._gain = np.ones(N_JOINTS)
         self._gain[_JOINT_IDX[:, 1]] = feedback.knee_gain
+        # Recovery of legs stuck against a stop: needs where the joints went while babbling (their
+        # inner part is where a recovery ends) and a babbling schedule to recover with.
+        self._can_recover = feedback.enabled and feedback.recover and joint_ends is not None and babble is not None
+        if self._can_recover:
+            ends = np.asarray(joint_ends, dtype=np.float64).reshape(N_JOINTS, 2)
+            span = ends[:, 1] - ends[:, 0]
+            self._inner_lo, self._inner_hi = ends[:, 0] + 0.15 * span, ends[:, 1] - 0.15 * span
+        self._babble = babble
+        self._blend_t0 = np.zeros(N_JOINTS)
+        self._stuck_s = np.zeros(N_LEGS)
+        self._recover_t0 = np.full(N_LEGS, np.nan)
+        self.recoveries = 0
+        self.recovery_s = 0.0
 
     def reference(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The task's (q, q', q'') at ``t_s`` plus the fading start offset (and the closing blend)."""
@@ -186,9 +217,10 @@ class TrialController:
     def _start_reference(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         q, qd, qdd = self.sample(t_s)
         T = self.fb.start_blend_s
-        if self._offset is None or T <= 0 or t_s >= T:
+        if self._offset is None or T <= 0 or np.all(t_s >= self._blend_t0 + T):
             return q, qd, qdd
-        s = max(t_s, 0.0) / T
+        # Each joint blends from its own start (0, or the end of a recovery of its leg).
+        s = np.clip((t_s - self._blend_t0) / T, 0.0, 1.0)
         # b(s) = 1 - (10 s^3 - 15 s^4 + 6 s^5): 1 -> 0 with zero slope and curvature at both ends.
         b = 1.0 - s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
         db = -30.0 * s * s * (1.0 - s) ** 2 / T
@@ -228,7 +260,38 @@ class TrialController:
             a_in += self._gain * (self.fb.kv * ev + self.fb.kp * e + self.fb.ki * self._integral)
         x = map_inputs(q_in, v_in, a_in)
         assert x.shape == (N_LEGS, N_INPUTS)
-        return activations_from_legs(self.maps.predict(x)), task_now
+        per_leg = self.maps.predict(x)
+        if self._can_recover:
+            self._recover(t_s, q_meas, qd_now[0] - q_meas, per_leg)
+        return activations_from_legs(per_leg), task_now
+
+    def _recover(self, t_s: float, q_meas: np.ndarray, e: np.ndarray, per_leg: np.ndarray) -> None:
+        """Detect stuck legs, babble them free, and restart their reference blend (in place on ``per_leg``)."""
+        fb = self.fb
+        far = np.any(np.abs(e[_JOINT_IDX]) > fb.stuck_error, axis=1)  # (4,)
+        self._stuck_s = np.where(far, self._stuck_s + self.dt_s, 0.0)
+        babble = None
+        for leg in range(N_LEGS):
+            joints = _JOINT_IDX[leg]
+            if np.isnan(self._recover_t0[leg]):
+                if self._stuck_s[leg] < fb.stuck_time_s:
+                    continue
+                self._recover_t0[leg] = t_s
+                self.recoveries += 1
+            inner = np.all((q_meas[joints] > self._inner_lo[joints]) & (q_meas[joints] < self._inner_hi[joints]))
+            elapsed = t_s - self._recover_t0[leg]
+            if (inner and elapsed >= 0.2) or elapsed >= fb.recover_max_s:
+                # Free again (or given up for now): follow the task from here.
+                self._recover_t0[leg] = np.nan
+                self._stuck_s[leg] = 0.0
+                self._offset[joints] = q_meas[joints] - self.sample(t_s)[0][joints]
+                self._blend_t0[joints] = t_s
+                self._integral[joints] = 0.0
+                self.recovery_s += elapsed
+                continue
+            if babble is None:
+                babble = self._babble.activation(max(t_s, 0.0))
+            per_leg[leg] = babble[_TENDON_IDX[leg]]
 
 
 class TrialLog:

@@ -105,6 +105,14 @@ class LearnerConfig:
         "doc": "after a trial, blend to the task's centre pose over this long (s); held there between trials",
         "dynamic": True})
     knee_gain: float = field(default=1.0, metadata={"doc": "factor on kp, kv, ki at the knees", "dynamic": True})
+    recover: bool = field(default=True, metadata={
+        "doc": "with feedback: a leg stuck far from its reference babbles free, then blends back into the task",
+        "dynamic": True})
+    stuck_error: float = field(default=0.3, metadata={"doc": "error that counts as stuck (rad)", "dynamic": True})
+    stuck_time: float = field(default=0.5, metadata={"doc": "how long a leg is stuck before it recovers (s)",
+                                                     "dynamic": True})
+    recover_max: float = field(default=2.0, metadata={"doc": "longest babbling of one recovery (s)",
+                                                      "dynamic": True})
     clip_inputs: bool = field(default=True, metadata={"doc": "clip map inputs to their babbling range"})
     clip_margin: float = field(default=0.0, metadata={"doc": "widen the clipping range by this fraction of its span"})
     clip_quantile: float = field(default=0.01, metadata={
@@ -127,7 +135,8 @@ class LearnerConfig:
     def feedback_config(self) -> FeedbackConfig:
         return FeedbackConfig(self.feedback, self.kq, self.kq_i, self.measured_position, self.measured_band,
                               self.kp, self.kv, self.kp_vel, self.ki, self.integral_limit, self.velocity_cutoff_hz,
-                              self.start_blend, self.knee_gain, self.end_blend)
+                              self.start_blend, self.knee_gain, self.end_blend, self.recover, self.stuck_error,
+                              self.stuck_time, self.recover_max)
 
     def smoothing(self) -> Smoothing:
         return Smoothing(self.smooth_window, self.smooth_order)
@@ -169,6 +178,7 @@ class TrialOutcome:
     train_seconds: float
     feedback: bool
     samples: int
+    recoveries: int = 0
 
 
 @dataclass
@@ -273,8 +283,10 @@ class LearnerSession:
         check_duration(duration_s, "trial duration")
         phase = _Phase(REFINE, float(duration_s))
         fb = self.config.feedback_config()
+        number = self.trials_done + 1
+        recovery_babble = BabbleSchedule(N_TENDONS, self.config.babble(), self.config.seed * 1009 + number)
         phase.controller = TrialController(self.maps, sample, fb, self.dt_s, self.config.lag_ticks * self.dt_s,
-                                           float(duration_s), period_s)
+                                           float(duration_s), period_s, self.dataset.joint_ends(), recovery_babble)
         phase.closing_s = fb.end_blend_s if period_s else 0.0
         phase.kind = kind
         phase.feedback = fb.enabled
@@ -448,7 +460,8 @@ class LearnerSession:
                           np.r_[seg.activation, np.array(c.activation)])
         loss, secs = self.learn_trial(seg, retrain)
         out = TrialOutcome(number, phase.kind, float(log.t_s[0]), float(log.t_s[-1]), [float(v) for v in rmse],
-                           float(np.mean(rmse)), len(self.dataset), loss, secs, phase.feedback, len(log))
+                           float(np.mean(rmse)), len(self.dataset), loss, secs, phase.feedback, len(log),
+                           phase.controller.recoveries if phase.controller is not None else 0)
         self.outcomes.append(out)
         return out
 
