@@ -235,7 +235,8 @@ def main() -> int:
     print(f"wall {wall:.1f} s (babble phase {t_babble - t_start:.1f} s), robot time {sim_s:.1f} s, "
           f"robot/wall {sim_s / wall:.2f}x; retraining {np.mean(train):.2f} s mean, {np.max(train):.2f} s max")
     print(f"babbling + trials alone: {task_s:.1f} s of robot time in {wall:.1f} s wall = {task_s / wall:.2f}x "
-          f"(the rest of the robot time is idle ticks while the maps train)")
+          f"(the rest of the robot time: each trial's closing blend, idle ticks between the calls, and "
+          f"idle ticks while the maps train unless the learner pauses the driver, pause_while_training)")
     out = {"rmse_deg": rm, "worst_deg": worst, "train_s": train, "wall_s": wall, "sim_s": sim_s, "task_s": task_s,
            "babble": b.message, "args": vars(args)}
     if args.oracle:

@@ -91,6 +91,7 @@ class LearnerNode(Node):
         self._params = ParamBinder(self, LearnerNodeConfig(), validate=_validate, on_change=self._on_change)
         cfg = self._params.config
         self.session = LearnerSession(_core_config(cfg), log=self.get_logger().info)
+        _warm_up_torch()
         if cfg.resume:
             try:
                 self.session.load_checkpoint()
@@ -324,6 +325,17 @@ class LearnerNode(Node):
         self._srv_executor.shutdown(timeout_sec=1.0)
         self._srv_thread.join(timeout=2.0)
         self._srv_node.destroy_node()
+
+
+def _warm_up_torch() -> None:
+    """Pay torch's one-time lazy imports at start, not inside the first training.
+
+    The first ``torch.optim`` optimizer imports ``torch._dynamo`` (about 3 s on this machine),
+    which otherwise lands in the training time of the first babbling run.
+    """
+    import torch
+
+    torch.optim.Adam([torch.zeros(1, requires_grad=True)])
 
 
 def _core_config(cfg: LearnerNodeConfig) -> LearnerConfig:

@@ -207,8 +207,16 @@ class TensionControllerNode(Node):
         self._pub.publish(out)
 
 
+def _executor():
+    # The events executor dispatches each message with far less Python work than the
+    # SingleThreadedExecutor (two messages per control tick here, plus /clock).
+    from quad_sim_driver.executor import SlicedEventsExecutor
+
+    return SlicedEventsExecutor()
+
+
 def main(args: list[str] | None = None) -> int:
-    return run_node(TensionControllerNode, args)
+    return run_node(TensionControllerNode, args, executor_factory=_executor)
 
 
 if __name__ == "__main__":
