@@ -126,7 +126,8 @@ def _stand_in_learner(stop: threading.Event) -> None:
     rclpy.try_shutdown()
 
 
-def bench_full_loop(seconds: float, rate: float, node_rt: dict[str, int], node_nice: dict[str, int]) -> None:
+def bench_full_loop(seconds: float, rate: float, node_rt: dict[str, int], node_nice: dict[str, int],
+                    gc_mode: str) -> None:
     state, command = free_tcp_endpoint(), free_tcp_endpoint()
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
            "ROS_DOMAIN_ID": os.environ.get("ROS_DOMAIN_ID", str(40 + os.getpid() % 40))}
@@ -139,6 +140,11 @@ def bench_full_loop(seconds: float, rate: float, node_rt: dict[str, int], node_n
         if node_nice.get(name):
             out = ["nice", "-n", str(node_nice[name]), *out]
             policy += f", nice {node_nice[name]}"
+        if gc_mode != "plain" and name != "hw_bridge":
+            i = out.index(sys.executable) + 1
+            out[i:i + 2] = ["-m", "quad_hw_bridge.frozen_gc", *(["--measure-only"] if gc_mode == "measure" else []),
+                            out[i + 1]]
+            policy += f", gc {gc_mode}"
         print(f"[loop] {name}: {policy}")
         return out
 
@@ -205,13 +211,16 @@ def main() -> None:
                    help="start hw_bridge, tension_controller or learner under chrt -f PRIO (all its threads)")
     p.add_argument("--node-nice", action="append", default=[], metavar="NODE=NICE",
                    help="start hw_bridge, tension_controller or learner under nice -n NICE (e.g. -10)")
+    p.add_argument("--gc", choices=("plain", "measure", "freeze"), default="freeze",
+                   help="learner and tension_controller through quad_hw_bridge.frozen_gc: start-up objects frozen "
+                        "(freeze), only gc pauses counted (measure), or run directly (plain)")
     args = p.parse_args()
     bench_round_trip(args.seconds, args.rate, args.daq, args.client_rt_priority)
     if not args.skip_loop:
         def pairs(items: list[str]) -> dict[str, int]:
             return {name: int(v) for name, _, v in (item.partition("=") for item in items)}
 
-        bench_full_loop(args.loop_seconds, args.control_rate, pairs(args.node_rt), pairs(args.node_nice))
+        bench_full_loop(args.loop_seconds, args.control_rate, pairs(args.node_rt), pairs(args.node_nice), args.gc)
 
 
 if __name__ == "__main__":

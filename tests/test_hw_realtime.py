@@ -6,6 +6,7 @@ from __future__ import annotations
 import gc
 import os
 import shutil
+import subprocess
 import sys
 import threading
 import time
@@ -168,3 +169,15 @@ def test_daq_server_refused_fifo_logs_it_and_runs(procs):
     assert "real-time setting refused: SCHED_FIFO 80" in out
     assert "ZeroMQ I/O threads: real-time setting refused: SCHED_FIFO 80" in out
     assert "2 real-time settings refused" in out
+
+
+def test_frozen_gc_runs_the_modules_main_with_its_arguments_and_reports_the_pauses():
+    # daq_server's main with a bad setting: exits 2 naming it, so the arguments went through.
+    r = subprocess.run([sys.executable, "-m", "quad_hw_bridge.frozen_gc", "quad_hw_bridge.daq_server_node", "--no-ros",
+                        "--set", "control_rate=fast"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "control_rate" in r.stderr
+    line = [x for x in r.stderr.splitlines() if x.startswith("[frozen_gc]")]
+    assert line and "quad_hw_bridge.daq_server_node" in line[0]
+    assert int(line[0].split(": ")[1].split()[0]) > 1000  # objects frozen at start
+    r = subprocess.run([sys.executable, "-m", "quad_hw_bridge.frozen_gc"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "usage" in r.stderr

@@ -39,6 +39,9 @@ class HilGraph:
         learner_params, task_params: extra ``NAME:=VALUE`` ROS parameters.
         checkpoint_dir: the learner's checkpoint folder ('' = none).
         python: the interpreter that runs the nodes.
+        frozen_gc: run the learner and the tension controller through
+            :mod:`quad_hw_bridge.frozen_gc` (start-up objects out of the collector's reach:
+            measured, the learner's longest gc pause 202 ms -> 62 ms).
     """
 
     repo: Path
@@ -50,10 +53,12 @@ class HilGraph:
     task_params: tuple[str, ...] = ()
     checkpoint_dir: str = ""
     python: str = field(default=sys.executable)
+    frozen_gc: bool = True
 
-    def _ros(self, module: str, config: str, params: Sequence[str]) -> list[str]:
-        args = [self.python, "-m", module, "--ros-args", "--params-file", str(Path(self.repo) / "config" / config),
-                "-p", "use_sim_time:=false"]
+    def _ros(self, module: str, config: str, params: Sequence[str], frozen: bool = False) -> list[str]:
+        wrap = ["-m", "quad_hw_bridge.frozen_gc"] if frozen and self.frozen_gc else []
+        args = [self.python, *(wrap or ["-m"]), module, "--ros-args",
+                "--params-file", str(Path(self.repo) / "config" / config), "-p", "use_sim_time:=false"]
         for p in params:
             args += ["-p", p]
         return args
@@ -73,10 +78,11 @@ class HilGraph:
         return [
             ("daq_server", daq),
             ("hw_bridge", self._ros("quad_hw_bridge.hw_bridge_node", "hw_bridge.yaml", endpoints)),
-            ("tension_controller", self._ros("quad_hw_bridge.tension_controller_node", "tension_controller.yaml", ())),
+            ("tension_controller", self._ros("quad_hw_bridge.tension_controller_node", "tension_controller.yaml", (),
+                                             frozen=True)),
             ("trajectory_generator", self._ros("trajectory_gen.trajectory_node", "trajectory_generator.yaml",
                                                self.task_params)),
-            ("learner", self._ros("g2p_learner.learner_node", "learner.yaml", learner)),
+            ("learner", self._ros("g2p_learner.learner_node", "learner.yaml", learner, frozen=True)),
         ]
 
 
