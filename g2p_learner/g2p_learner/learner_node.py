@@ -306,7 +306,8 @@ class LearnerNode(Node):
             self.get_logger().info(
                 f"trial {k + 1}/{n} (#{out.trial}, {kind}, feedback {'on' if out.feedback else 'off'}): "
                 f"RMSE {np.degrees(out.rmse_mean):.3f} deg (worst joint {np.degrees(max(out.rmse)):.3f}), "
-                f"data {out.dataset_size}, training {out.train_seconds:.2f} s, loss {out.train_loss:.5f}")
+                f"data {out.dataset_size}, training {out.train_seconds:.2f} s, loss {out.train_loss:.5f}"
+                + (f", stuck-leg recoveries {out.recoveries}" if out.recoveries else ""))
         response.success = True
         response.message = (f"{n} trial(s); RMSE of the last {np.degrees(response.rmse_mean[-1]):.3f} deg; "
                             f"{self.session.trials_done} trial(s) so far")
