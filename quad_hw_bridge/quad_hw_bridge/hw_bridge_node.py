@@ -21,8 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
@@ -140,12 +139,19 @@ class HwBridgeNode(Node):
         self._pub_joints = self.create_publisher(JointState, "/quad/joint_states", qos.CONTROL)
         self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.EVENTS)
         self.create_subscription(MotorCommand, "/quad/motor_command", self._on_command, qos.CONTROL)
-        services = MutuallyExclusiveCallbackGroup()
-        self.create_service(Trigger, "/quad/reset", self._on_reset, callback_group=services)
-        self.create_service(SetBool, "/quad/estop", self._on_estop, callback_group=services)
-        self.create_service(SetBool, "/quad/pause", self._on_pause, callback_group=services)
-        self.create_service(Trigger, "/quad/step", self._on_step, callback_group=services)
-        self.create_timer(cfg.diagnostics_period, self._publish_diagnostics, callback_group=services)
+        # Services wait up to request_timeout for the DAQ side, so they and the diagnostics live
+        # on a helper node spun in its own thread: the command path (this node) runs on an
+        # events executor that never waits behind them.
+        self._srv_node = Node("hw_bridge_services", context=self.context)
+        self._srv_node.create_service(Trigger, "/quad/reset", self._on_reset)
+        self._srv_node.create_service(SetBool, "/quad/estop", self._on_estop)
+        self._srv_node.create_service(SetBool, "/quad/pause", self._on_pause)
+        self._srv_node.create_service(Trigger, "/quad/step", self._on_step)
+        self._srv_node.create_timer(cfg.diagnostics_period, self._publish_diagnostics)
+        self._srv_executor = SingleThreadedExecutor(context=self.context)
+        self._srv_executor.add_node(self._srv_node)
+        self._srv_thread = threading.Thread(target=self._spin_services, name="hw_bridge_services", daemon=True)
+        self._srv_thread.start()
 
         sys.setswitchinterval(cfg.gil_switch_interval)
         self._rt = RealtimeState()
@@ -154,6 +160,15 @@ class HwBridgeNode(Node):
         self._thread.start()
         self.get_logger().info(f"hw_bridge: DAQ states from {cfg.state_endpoint}, commands to {cfg.command_endpoint}"
                                f"{', CURVE on' if curve else ''}")
+
+    def _spin_services(self) -> None:
+        while self.context.ok():
+            try:
+                self._srv_executor.spin_once(timeout_sec=0.1)
+            except Exception as exc:  # keep serving; a shut-down context ends the loop
+                if not self.context.ok():
+                    return
+                self._log_limited("services", f"service thread: {type(exc).__name__}: {exc}")
 
     # --- DAQ -> ROS -----------------------------------------------------------------------
     def _receive_loop(self) -> None:
@@ -347,13 +362,20 @@ class HwBridgeNode(Node):
         """Stop the receive thread and close the link (the DAQ watchdog then zeroes the motors)."""
         self._running = False
         self._thread.join(2.0)
+        self._srv_executor.shutdown(timeout_sec=1.0)
+        self._srv_thread.join(2.0)
+        self._srv_node.destroy_node()
         self.link.close()
         self._zmq_ctx.term()
         self.get_logger().info(f"hw_bridge stopping: {self._counts}, link {self.link.stats}")
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(HwBridgeNode, args, executor_factory=lambda: MultiThreadedExecutor(num_threads=2))
+    from quad_sim_driver.executor import SlicedEventsExecutor
+
+    # The events executor: the least Python work per forwarded command (MultiThreadedExecutor
+    # before: see the package README, "Measured").
+    return run_node(HwBridgeNode, args, executor_factory=SlicedEventsExecutor)
 
 
 if __name__ == "__main__":
