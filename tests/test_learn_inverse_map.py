@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 import torch
 
+from g2p_learner import inverse_map
 from g2p_learner.inverse_map import InverseMaps, MapConfig
 
 SMALL = MapConfig(hidden=16, epochs_babble=20, epochs_refine=3, batch_size=128)
@@ -79,6 +80,24 @@ def test_predict_one_tick_matches_batch_and_torch():
     with torch.no_grad():
         ref = maps._forward(xs).numpy()[:, 0]
     np.testing.assert_allclose(one, np.clip(ref, 0, 1), atol=1e-5)
+
+
+def test_batch_prediction_in_blocks_matches_sample_by_sample():
+    # predict_batch (and so the fit's final loss) runs in blocks of _BLOCK samples; a batch over
+    # several blocks, the last one partial, must give what each sample gives alone.
+    n = 2 * inverse_map._BLOCK + 37
+    X, Y = _synthetic(n, seed=4)
+    maps = InverseMaps(SMALL, seed=5)
+    maps.fit_scaler(X)
+    maps.fit(X, Y, epochs=1)
+    many = maps.predict_batch(X, clip=False)
+    assert many.shape == (4, n, 3)
+    picks = [0, 1, inverse_map._BLOCK - 1, inverse_map._BLOCK, 2 * inverse_map._BLOCK, n - 1]
+    for i in picks:
+        np.testing.assert_allclose(many[:, i], maps.predict_batch(X[:, i:i + 1], clip=False)[:, 0], rtol=0, atol=1e-13)
+    err = ((many - Y) ** 2).mean(axis=2)
+    assert maps.loss(X, Y) == pytest.approx(float(err.mean()), rel=1e-12)
+    np.testing.assert_array_equal(maps.predict_batch(X), np.clip(many, 0.0, 1.0))
 
 
 def test_same_seed_same_maps_other_seed_other_maps():

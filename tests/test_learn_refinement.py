@@ -53,6 +53,22 @@ def _sample(t):
     return np.full(8, 0.1 * t), np.full(8, 0.1), np.zeros(8)
 
 
+def test_the_task_is_sampled_twice_per_tick():
+    # Now (returned and the reference now) and lead_s ahead; the first tick's start offset reuses "now".
+    calls = []
+
+    def counting(t):
+        calls.append(t)
+        return _sample(t)
+
+    ctl = TrialController(_Probe(), counting, FeedbackConfig(start_blend_s=1.0), dt_s=0.01, lead_s=0.05)
+    for k in range(5):
+        calls.clear()
+        _, desired = ctl.step(0.01 * k, np.full(8, 0.02))
+        assert calls == [0.01 * k, 0.01 * k + 0.05]
+        np.testing.assert_array_equal(desired[0], _sample(0.01 * k)[0])
+
+
 def test_feedback_law_and_switch():
     fb = FeedbackConfig(enabled=True, kp=100.0, kv=0.0, kp_vel=2.0, ki=0.0, start_blend_s=0.0)
     probe = _Probe()

@@ -119,3 +119,24 @@ def test_arrays_from_msg_shapes():
     a = arrays_from_msg(_msg(make_task("trot").cycle(200)))
     assert a.q.shape == a.qd.shape == a.qdd.shape == (200, 8)
     assert a.kind == "trot"
+
+
+@pytest.mark.parametrize("kind", ["trot", "orbit"])
+def test_one_time_gives_the_same_bits_as_an_array_of_times(kind):
+    # sample(float) takes a shorter path than sample(array); the values must be the same to the bit.
+    task = make_task(kind, features=FEATURES)
+    cycle = task.cycle(360)
+    sampler = CycleSampler.from_msg_arrays(cycle.times_s, cycle.q, cycle.qd, cycle.qdd)
+    rng = np.random.default_rng(3)
+    times = np.concatenate([rng.uniform(-20.0, 200.0, 2000), cycle.times_s, cycle.times_s + 5 * sampler.period_s,
+                            [0.0, -0.0, sampler.period_s, -sampler.period_s, 1e-300]])
+    many = sampler.sample(times)
+    for i, t in enumerate(times):
+        for one, zero_d, row in zip(sampler.sample(float(t)), sampler.sample(np.float64(t)), many, strict=True):
+            assert one.shape == (len(JOINT_NAMES),)
+            np.testing.assert_array_equal(one, row[i])
+            np.testing.assert_array_equal(zero_d, row[i])
+    with pytest.raises(CycleError, match="finite"):
+        sampler.sample(float("nan"))
+    with pytest.raises(CycleError, match="finite"):
+        sampler.sample(float("inf"))

@@ -27,6 +27,7 @@ from g2p_learner.dataset import N_INPUTS, N_LEGS, N_OUTPUTS
 
 HIDDEN_ACTIVATIONS = ("tanh", "sigmoid", "relu")
 OUTPUT_ACTIVATIONS = ("linear", "sigmoid")
+_BLOCK = 2048  # samples per block of predict_batch
 
 
 @dataclass(frozen=True)
@@ -230,9 +231,10 @@ class InverseMaps:
                 if step >= total:
                     break
                 idx = perm[k * bs:(k + 1) * bs]
-                pred = self._forward(xs[:, idx])
-                err = ((pred - ys[:, idx]) ** 2).mean(dim=2)  # (4, b)
-                wb = ws[:, idx]
+                # index_select: the same gather as xs[:, idx], with less overhead per call.
+                pred = self._forward(xs.index_select(1, idx))
+                err = ((pred - ys.index_select(1, idx)) ** 2).mean(dim=2)  # (4, b)
+                wb = ws.index_select(1, idx)
                 loss = ((err * wb).sum(dim=1) / wb.sum(dim=1).clamp_min(1e-12)).sum()
                 self._opt.zero_grad(set_to_none=True)
                 loss.backward()
@@ -294,11 +296,21 @@ class InverseMaps:
         self._np["hi"] = self.x_hi + self.config.clip_margin * span
 
     def predict_batch(self, X: np.ndarray, clip: bool = True) -> np.ndarray:
-        """Activations for many inputs: X (4, n, 6) -> (4, n, 3), clipped to 0..1 if ``clip``."""
+        """Activations for many inputs: X (4, n, 6) -> (4, n, 3), clipped to 0..1 if ``clip``.
+
+        Evaluated in blocks of ``_BLOCK`` samples, so that the hidden layer's values stay in the
+        cache instead of filling (and first page-faulting) a (4, n, hidden) array: 5-10x faster
+        for the fit's final loss over a whole data set. Each sample goes through the same
+        operations; the BLAS library may pick another kernel for another number of rows, which
+        can change the last bit of a value (as the size of an unblocked batch also can).
+        """
         p = self._np
-        xs = (np.asarray(X, dtype=np.float64) - p["mean"][:, None, :]) * p["inv_std"][:, None, :]
-        hid = _np_act(self.config.hidden_activation, xs @ p["w1"] + p["b1"])
-        out = hid @ p["w2"] + p["b2"]
+        X = np.asarray(X, dtype=np.float64)
+        out = np.empty((*X.shape[:2], N_OUTPUTS))
+        for a in range(0, X.shape[1], _BLOCK):
+            xs = (X[:, a:a + _BLOCK] - p["mean"][:, None, :]) * p["inv_std"][:, None, :]
+            hid = _np_act(self.config.hidden_activation, xs @ p["w1"] + p["b1"])
+            out[:, a:a + _BLOCK] = hid @ p["w2"] + p["b2"]
         if self.config.output_activation == "sigmoid":
             out = _np_act("sigmoid", out)
         return np.clip(out, 0.0, 1.0) if clip else out

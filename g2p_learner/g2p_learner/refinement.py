@@ -195,14 +195,20 @@ class TrialController:
             self._inner_lo, self._inner_hi = ends[:, 0] + 0.15 * span, ends[:, 1] - 0.15 * span
         self._babble = babble
         self._blend_t0 = np.zeros(N_JOINTS)
+        self._blend_end_s: float | None = None  # max(_blend_t0) + start_blend_s, None = to be computed
+        self._recovering = 0  # legs babbling free now
         self._stuck_s = np.zeros(N_LEGS)
         self._recover_t0 = np.full(N_LEGS, np.nan)
         self.recoveries = 0
         self.recovery_s = 0.0
 
-    def reference(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The task's (q, q', q'') at ``t_s`` plus the fading start offset (and the closing blend)."""
-        q, qd, qdd = self._start_reference(t_s)
+    def reference(self, t_s: float, task: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The task's (q, q', q'') at ``t_s`` plus the fading start offset (and the closing blend).
+
+        ``task`` is ``sample(t_s)`` when the caller has it already (it is not sampled again).
+        """
+        q, qd, qdd = self._start_reference(t_s, task)
         Te = self.fb.end_blend_s
         if self.centre is None or Te <= 0 or t_s <= self.duration_s:
             return q, qd, qdd
@@ -214,10 +220,16 @@ class TrialController:
         return (q + beta * d, (1.0 - beta) * qd + dbeta * d,
                 (1.0 - beta) * qdd - 2.0 * dbeta * qd + ddbeta * d)
 
-    def _start_reference(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        q, qd, qdd = self.sample(t_s)
+    def _start_reference(self, t_s: float, task: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        q, qd, qdd = self.sample(t_s) if task is None else task
         T = self.fb.start_blend_s
-        if self._offset is None or T <= 0 or np.all(t_s >= self._blend_t0 + T):
+        if self._offset is None or T <= 0:
+            return q, qd, qdd
+        if self._blend_end_s is None:
+            # From this time on every joint has blended in: t >= max(t0 + T) is all(t >= t0 + T).
+            self._blend_end_s = float(np.max(self._blend_t0 + T))
+        if t_s >= self._blend_end_s:
             return q, qd, qdd
         # Each joint blends from its own start (0, or the end of a recovery of its leg).
         s = np.clip((t_s - self._blend_t0) / T, 0.0, 1.0)
@@ -237,10 +249,11 @@ class TrialController:
         Returns:
             (12 activations, the task's (q_d, q'_d, q''_d) at ``t_s``).
         """
-        if self._offset is None:
-            self._offset = np.asarray(q_measured, dtype=np.float64) - self.sample(t_s)[0]
+        # The task is sampled twice per tick: now (returned, and the reference now) and ahead.
         task_now = self.sample(t_s)
-        ref_now = self.reference(t_s)
+        if self._offset is None:
+            self._offset = np.asarray(q_measured, dtype=np.float64) - task_now[0]
+        ref_now = self.reference(t_s, task_now)
         ahead = self.reference(t_s + self.lead_s) if self.lead_s > 0 else ref_now
         q_in, v_in, a_in = ahead[0], ahead[1].copy(), ahead[2].copy()
         q_meas, v_meas, _ = self._diff.update(q_measured)
@@ -270,6 +283,8 @@ class TrialController:
         fb = self.fb
         far = np.any(np.abs(e[_JOINT_IDX]) > fb.stuck_error, axis=1)  # (4,)
         self._stuck_s = np.where(far, self._stuck_s + self.dt_s, 0.0)
+        if not self._recovering and self._stuck_s.max() < fb.stuck_time_s:
+            return  # no leg recovering and none stuck long enough to start: the loop below would do nothing
         babble = None
         for leg in range(N_LEGS):
             joints = _JOINT_IDX[leg]
@@ -278,14 +293,17 @@ class TrialController:
                     continue
                 self._recover_t0[leg] = t_s
                 self.recoveries += 1
+                self._recovering += 1
             inner = np.all((q_meas[joints] > self._inner_lo[joints]) & (q_meas[joints] < self._inner_hi[joints]))
             elapsed = t_s - self._recover_t0[leg]
             if (inner and elapsed >= 0.2) or elapsed >= fb.recover_max_s:
                 # Free again (or given up for now): follow the task from here.
                 self._recover_t0[leg] = np.nan
+                self._recovering -= 1
                 self._stuck_s[leg] = 0.0
                 self._offset[joints] = q_meas[joints] - self.sample(t_s)[0][joints]
                 self._blend_t0[joints] = t_s
+                self._blend_end_s = None
                 self._integral[joints] = 0.0
                 self.recovery_s += elapsed
                 continue

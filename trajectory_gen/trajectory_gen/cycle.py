@@ -21,6 +21,8 @@ point, wraps from the last point to the first at t = period, and has an error of
 """
 from __future__ import annotations
 
+import bisect
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -125,6 +127,10 @@ class CycleSampler:
         self.n = n
         self.channels = arrays[0].shape[1]
         self._coef, self._h = self._segments(*arrays)
+        # For one time at a time (the learner samples twice per control tick): segment k's six
+        # coefficient rows in one place, and the knot times as floats for bisect.
+        self._coef_by_k = np.ascontiguousarray(self._coef.transpose(1, 0, 2))  # (n, 6, c)
+        self._knots = self.times_s.tolist()
 
     @classmethod
     def from_msg_arrays(cls, times_s: Sequence[float] | np.ndarray, q: np.ndarray, qd: np.ndarray,
@@ -188,6 +194,8 @@ class CycleSampler:
         Raises:
             CycleError: if a time is NaN or infinite.
         """
+        if isinstance(t_s, (float, int, np.floating, np.integer)):
+            return self._sample_one(float(t_s))
         t = np.asarray(t_s, dtype=np.float64)
         scalar = t.ndim == 0
         t = t.reshape(-1)
@@ -203,4 +211,19 @@ class CycleSampler:
         acc = (2.0 * c2 + s * (6.0 * c3 + s * (12.0 * c4 + s * 20.0 * c5))) / (h * h)
         if scalar:
             return pos[0], vel[0], acc[0]
+        return pos, vel, acc
+
+    def _sample_one(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`sample` for one time, by the same operations on (c,) rows instead of (1, c) arrays
+        (so the same values, to the bit), without the array set-up that dominates for one time."""
+        if not math.isfinite(t_s):
+            raise CycleError("sample times must be finite")
+        phase = np.mod(t_s, self.period_s)
+        k = min(max(bisect.bisect_right(self._knots, phase) - 1, 0), self.n - 1)
+        h = self._h[k]
+        s = (phase - self.times_s[k]) / h
+        c0, c1, c2, c3, c4, c5 = self._coef_by_k[k]
+        pos = c0 + s * (c1 + s * (c2 + s * (c3 + s * (c4 + s * c5))))
+        vel = (c1 + s * (2.0 * c2 + s * (3.0 * c3 + s * (4.0 * c4 + s * 5.0 * c5)))) / h
+        acc = (2.0 * c2 + s * (6.0 * c3 + s * (12.0 * c4 + s * 20.0 * c5))) / (h * h)
         return pos, vel, acc
