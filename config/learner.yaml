@@ -22,6 +22,7 @@ learner:
     weighting: "uniform"  # sample weighting: uniform or recency (run time)
     weighting_half_life: 3.0  # recency half-life (segments) (run time)
     weighting_floor: 0.1  # recency weight floor (run time)
+    babble_weight: 0.1  # weight of babbling samples relative to refinement samples (run time)
     hidden: 64  # hidden neurons per leg map
     hidden_activation: "tanh"  # tanh, sigmoid or relu
     output_activation: "linear"  # linear (clipped) or sigmoid

@@ -166,3 +166,21 @@ def test_weights_uniform_and_recency():
     assert abs(w.mean() - 1.0) < 1e-12
     with pytest.raises(ValueError, match="scheme"):
         ds.weights(Weighting("loud"))
+
+
+def test_babble_weight_scales_babbling_against_trials():
+    ds = Dataset()
+    ds.append(Segment("babble", 0, *_record(1000, seed=3)[:3]))
+    ds.append(Segment("trial", 1, *_record(200, seed=1)[:3]))
+    ds.append(Segment("trial", 2, *_record(200, seed=2)[:3]))
+    sizes = [x.shape[1] for x in ds._X]
+    starts = np.cumsum([0, *sizes[:-1]])
+    w = ds.weights(Weighting("uniform", babble_weight=0.25))[0]
+    np.testing.assert_allclose(w[starts] / w[starts[-1]], [0.25, 1.0, 1.0])
+    assert abs(w.mean() - 1.0) < 1e-12
+    # With recency, the factor multiplies the age weight.
+    w = ds.weights(Weighting("recency", half_life=1.0, floor=0.05, babble_weight=0.5))[0]
+    np.testing.assert_allclose(w[starts] / w[starts[-1]], [0.125, 0.5, 1.0])
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="babble_weight"):
+            ds.weights(Weighting(babble_weight=bad))

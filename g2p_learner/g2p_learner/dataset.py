@@ -206,11 +206,15 @@ class Weighting:
             ``max(floor, 0.5 ** (age / half_life))`` (the newest weighs 1).
         half_life: segments after which a segment's weight halves (recency only).
         floor: smallest relative weight of an old segment (recency only, in (0, 1]).
+        babble_weight: factor on the weight of babbling samples against refinement samples
+            (1 = the plain append). Below 1, what the legs did on the task's path outweighs the
+            babbling there, while the babbling still covers the rest of the space.
     """
 
     scheme: str = "uniform"
     half_life: float = 3.0
     floor: float = 0.1
+    babble_weight: float = 1.0
 
     def validate(self) -> None:
         if self.scheme not in WEIGHTING_SCHEMES:
@@ -219,6 +223,8 @@ class Weighting:
             raise ValueError(f"weighting half_life must be > 0, got {self.half_life}")
         if not 0 < self.floor <= 1:
             raise ValueError(f"weighting floor must be in (0, 1], got {self.floor}")
+        if not (np.isfinite(self.babble_weight) and self.babble_weight > 0):
+            raise ValueError(f"babble_weight must be finite and > 0, got {self.babble_weight}")
 
 
 @dataclass
@@ -359,6 +365,9 @@ class Dataset:
         else:
             age = np.arange(len(sizes))[::-1].astype(np.float64)  # the newest segment has age 0
             per_seg = np.maximum(weighting.floor, 0.5 ** (age / weighting.half_life))
+        if weighting.babble_weight != 1.0:
+            per_seg = per_seg * np.array([weighting.babble_weight if s.kind == "babble" else 1.0
+                                          for s in self.segments])
         mask = self.free_mask(self.arrays()[0])
         # A leg that never left the neighbourhood of its ends (a very short babbling run)
         # keeps all its samples rather than none.

@@ -69,6 +69,8 @@ class LearnerConfig:
     weighting_half_life: float = field(default=3.0, metadata={"doc": "recency half-life (segments)",
                                                               "dynamic": True})
     weighting_floor: float = field(default=0.1, metadata={"doc": "recency weight floor", "dynamic": True})
+    babble_weight: float = field(default=0.1, metadata={
+        "doc": "weight of babbling samples relative to refinement samples", "dynamic": True})
     # maps
     hidden: int = field(default=64, metadata={"doc": "hidden neurons per leg map"})
     hidden_activation: str = field(default="tanh", metadata={"doc": "tanh, sigmoid or relu"})
@@ -142,7 +144,7 @@ class LearnerConfig:
         return Smoothing(self.smooth_window, self.smooth_order)
 
     def weighting_config(self) -> Weighting:
-        return Weighting(self.weighting, self.weighting_half_life, self.weighting_floor)
+        return Weighting(self.weighting, self.weighting_half_life, self.weighting_floor, self.babble_weight)
 
     def validate(self) -> None:
         """Raise ValueError with the reason for any setting that cannot work."""
