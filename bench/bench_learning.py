@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -147,6 +148,18 @@ def _oracle_rmse(args, plant_sets: dict, task_sets: dict) -> list[float]:
     return rig.oracle_trial(args.trial_duration).tolist()
 
 
+def _cpu_s(procs: list[subprocess.Popen]) -> float:
+    """User + system CPU seconds used so far by the graph's processes (all their threads), from /proc."""
+    total = 0
+    for p in procs:
+        try:
+            fields = Path(f"/proc/{p.pid}/stat").read_text().rpartition(")")[2].split()
+        except OSError:
+            continue
+        total += int(fields[11]) + int(fields[12])  # utime, stime (fields 14 and 15 of stat)
+    return total / os.sysconf("SC_CLK_TCK")
+
+
 def _value(text: str):
     try:
         return json.loads(text)
@@ -199,6 +212,7 @@ def main() -> int:
         # Wait until the graph ticks (the learner's services are up), then take the start.
         _call(node, Babble, "/g2p/babble", None, timeout_s=0.0)
         sim_start, t_start = _sim_now(node)
+        cpu_start = _cpu_s(procs)
         b = _call(node, Babble, "/g2p/babble", Babble.Request(duration=args.babble, seed=args.seed),
                   timeout_s=60 + 20 * args.babble)
         t_babble = time.monotonic()
@@ -207,6 +221,7 @@ def main() -> int:
         r = _call(node, Refine, "/g2p/refine", Refine.Request(trials=args.trials, trial_duration=args.trial_duration),
                   timeout_s=60 + 20 * args.trials * (args.trial_duration + 5))
         sim_end, t_end = _sim_now(node)
+        cpu_end = _cpu_s(procs)
         if not r.success:
             print(f"refine stopped: {r.message}", file=sys.stderr)
     finally:
@@ -237,7 +252,14 @@ def main() -> int:
     print(f"babbling + trials alone: {task_s:.1f} s of robot time in {wall:.1f} s wall = {task_s / wall:.2f}x "
           f"(the rest of the robot time: each trial's closing blend, idle ticks between the calls, and "
           f"idle ticks while the maps train unless the learner pauses the driver, pause_while_training)")
+    cpu = cpu_end - cpu_start
+    babble_train = re.search(r"in ([0-9.]+) s\b", b.message)
+    training = sum(train) + (float(babble_train.group(1)) if babble_train else 0.0)
+    print(f"CPU of the graph's processes over the run: {cpu:.1f} s (user + system) of which training about "
+          f"{training:.1f} s (wall): {1e3 * (cpu - training) / (sim_s * 100.0):.3f} ms per 10 ms tick of robot "
+          f"time besides training; load at the end {os.getloadavg()[0]:.2f}")
     out = {"rmse_deg": rm, "worst_deg": worst, "train_s": train, "wall_s": wall, "sim_s": sim_s, "task_s": task_s,
+           "cpu_s": cpu,
            "babble": b.message, "args": vars(args)}
     if args.oracle:
         plant_sets = {k: _value(v) for k, _, v in (s.partition(":=") for s in args.plant)}

@@ -4,6 +4,11 @@
 less Python work per message than ``SingleThreadedExecutor``, which matters in lockstep
 where every control tick is a chain of messages. Its ``spin()`` does not return when
 rclpy's signal handler shuts the context down; spinning in slices does.
+
+A slice is ``spin_until_future_complete`` on a future that never completes, with the slice
+as its timeout: the C++ loop then runs every callback that comes within the slice, instead
+of returning to Python after each one as ``spin_once`` does (a lockstep tick of the stack is
+about eight callbacks).
 """
 from __future__ import annotations
 
@@ -11,6 +16,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.task import Future
 
 
 class SlicedEventsExecutor:
@@ -32,7 +38,8 @@ class SlicedEventsExecutor:
         """Spin until the context shuts down (raises ExternalShutdownException then)."""
         while self._context.ok():
             try:
-                self._executor.spin_once(timeout_sec=self._slice_s)
+                # A new future each slice: the executor adds a done-callback to it and never removes it.
+                self._executor.spin_until_future_complete(Future(), timeout_sec=self._slice_s)
             except _rclpy.RCLError:
                 # A callback that ran while Ctrl-C shut the context down: stop, do not crash.
                 if self._context.ok():
