@@ -3,12 +3,11 @@
 # the original plant is set again. The experiment's own settings come from experiment.yaml.
 adaptation:
   # The plant change: sim_driver parameters of the interface contract, set at run time.
-  # fl_m0 (fore-left hip extensor / knee flexor) at 60 % and fl_m2 at 75 % of their tension,
-  # legs 30 % heavier, joint and cable friction doubled.
+  # fl_m0 (fore-left hip extensor / knee flexor) at 60 % and fl_m2 (extensor of both) at 75 %
+  # of their tension. Heavier legs and more friction are other changes to try, e.g.
+  # `mass_scale: 1.3` or `friction_scale: 1.5` (g2p_learner/README_learner.md has what they gave).
   change:
     motor_strength: [0.6, 1.0, 0.75, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
-    mass_scale: 1.3
-    friction_scale: 2.0
   # The change must leave the task within reach: at every point of the task's cycle each
   # leg's joint torques (inverse dynamics at the changed plant plus Coulomb friction) must be
   # producible with every tendon at most this share of what its motor can give.
@@ -20,7 +19,10 @@ adaptation:
   recovery_ratio: 1.5    # goal: back within this factor of the pre-change RMSE ...
   recovery_within: 5     # ... within this many refinements on the changed plant
   forget_tolerance: 0.1  # goal: original plant afterwards no worse than before (+10 % noise)
-  # Learner parameters for the whole run, passed as -p overrides. Lifelong learning is the
-  # learner's design: its recency weighting of segments (see g2p_learner/dataset.py).
-  learner:
-    weighting: recency
+  # Learner parameters for the whole run, passed as -p overrides (none: the defaults). Lifelong
+  # learning with the defaults: every trial is appended and kept (uniform weighting, nothing
+  # forgotten), babbling weighs a tenth of a trial sample (babble_weight), and the position
+  # feedback carries the legs through the first trials after a change while the maps catch
+  # up. Recency weighting (weighting: recency) adapted no faster here and forgot the original
+  # plant (README_learner.md).
+  learner: {}
