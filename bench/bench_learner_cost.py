@@ -73,12 +73,18 @@ def main() -> int:
     ds = session.dataset
     real_arrays, real_weights = ds.arrays, ds.weights
 
+    depth = [0]  # weights() calls arrays() itself: time only the outermost call
+
     def timed(fn):
         def inner(*a, **k):
+            depth[0] += 1
             t0 = time.perf_counter()
-            out = fn(*a, **k)
-            prep_s.append(time.perf_counter() - t0)
-            return out
+            try:
+                return fn(*a, **k)
+            finally:
+                depth[0] -= 1
+                if depth[0] == 0:
+                    prep_s.append(time.perf_counter() - t0)
         return inner
 
     ds.arrays, ds.weights = timed(real_arrays), timed(real_weights)
