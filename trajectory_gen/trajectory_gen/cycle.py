@@ -127,10 +127,19 @@ class CycleSampler:
         self.n = n
         self.channels = arrays[0].shape[1]
         self._coef, self._h = self._segments(*arrays)
-        # For one time at a time (the learner samples twice per control tick): segment k's six
-        # coefficient rows in one place, and the knot times as floats for bisect.
-        self._coef_by_k = np.ascontiguousarray(self._coef.transpose(1, 0, 2))  # (n, 6, c)
+        # For one time at a time (the learner samples twice per control tick): the knot times as
+        # floats for bisect, and per segment the rows of the three Horner schemes of sample()
+        # stacked level by level (position, velocity, acceleration), their constant factors applied.
+        c0, c1, c2, c3, c4, c5 = self._coef
         self._knots = self.times_s.tolist()
+        self._horner = [np.ascontiguousarray(np.stack(rows, axis=1)) for rows in (
+            (c4, 4.0 * c4, 12.0 * c4),  # innermost: + (s, 5 s, 20 s) * c5
+            (c3, 3.0 * c3, 6.0 * c3),
+            (c2, 2.0 * c2, 2.0 * c2),  # the acceleration's last level
+            (c1, c1),  # the velocity's last level
+            (c0,),
+        )]  # each (n, rows, c)
+        self._c5 = c5
 
     @classmethod
     def from_msg_arrays(cls, times_s: Sequence[float] | np.ndarray, q: np.ndarray, qd: np.ndarray,
@@ -222,8 +231,15 @@ class CycleSampler:
         k = min(max(bisect.bisect_right(self._knots, phase) - 1, 0), self.n - 1)
         h = self._h[k]
         s = (phase - self.times_s[k]) / h
-        c0, c1, c2, c3, c4, c5 = self._coef_by_k[k]
-        pos = c0 + s * (c1 + s * (c2 + s * (c3 + s * (c4 + s * c5))))
-        vel = (c1 + s * (2.0 * c2 + s * (3.0 * c3 + s * (4.0 * c4 + s * 5.0 * c5)))) / h
-        acc = (2.0 * c2 + s * (6.0 * c3 + s * (12.0 * c4 + s * 20.0 * c5))) / (h * h)
+        l4, l3, l2, l1, l0 = (level[k] for level in self._horner)
+        # The three polynomials of sample() evaluated together, each element by the same
+        # operations in the same order: (c4 + s c5, 4 c4 + (5 s) c5, 12 c4 + (20 s) c5), then
+        # (c3, 3 c3, 6 c3) + s * that, and so on.
+        inner = l4 + np.array([[s], [s * 5.0], [s * 20.0]]) * self._c5[k]
+        inner = l3 + s * inner
+        inner = l2 + s * inner
+        acc = inner[2] / (h * h)
+        inner = l1 + s * inner[:2]
+        vel = inner[1] / h
+        pos = l0[0] + s * inner[0]
         return pos, vel, acc
