@@ -15,6 +15,12 @@ babbling and a few trials, and prints:
 
     python bench/bench_learner_cost.py                       # 60 s babbling, 3 trials of 20 s
     python bench/bench_learner_cost.py --babble 300 --trials 15
+    python bench/bench_learner_cost.py --retrain CHECKPOINT_DIR --repeat 3   # retraining alone
+
+With ``--retrain`` it instead times warm retrainings (``InverseMaps.fit`` with the session's
+settings: ``epochs_refine``, ``max_steps_refine``) on a saved checkpoint's data set and maps
+(``dataset.npz`` and ``maps.pt``, e.g. ``bench_learning.py --keep DIR`` leaves them in DIR/maps),
+each from the saved state, and prints their times and a hash of the trained weights.
 """
 from __future__ import annotations
 
@@ -37,7 +43,37 @@ def _parse() -> argparse.Namespace:
                    help="what the trials follow: cycle = the task's published cycle (360 points) through "
                         "trajectory_gen.cycle.CycleSampler, as the learner node does; task = the task's own sample")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="learner setting")
+    p.add_argument("--retrain", default="", metavar="DIR", help="time retraining on DIR/dataset.npz and DIR/maps.pt")
+    p.add_argument("--repeat", type=int, default=3, help="retrainings to time (with --retrain)")
     return p.parse_args()
+
+
+def retrain(args: argparse.Namespace) -> int:
+    """Time warm retrainings on a saved data set and maps; print their times and the weights' hash."""
+    from pathlib import Path
+
+    from g2p_learner import pipeline
+    from g2p_learner.dataset import Dataset
+    from g2p_learner.inverse_map import InverseMaps
+    from g2p_learner.session import LearnerConfig
+
+    cfg = pipeline._apply(LearnerConfig(seed=args.seed), args.set)
+    mc = cfg.maps()
+    folder = Path(args.retrain)
+    ds = Dataset.load(folder / "dataset.npz")
+    for k in range(args.repeat):
+        maps = InverseMaps.load(folder / "maps.pt")
+        t0 = time.perf_counter()
+        X, Y = ds.arrays()
+        w = ds.weights(cfg.weighting_config())
+        t1 = time.perf_counter()
+        loss, fit_s = maps.fit(X, Y, w, epochs=mc.epochs_refine, max_steps=mc.max_steps_refine)
+        digest = hashlib.sha256()
+        for p in sorted(maps.params):
+            digest.update(maps.params[p].detach().numpy().tobytes())
+        print(f"retraining {k + 1}: {X.shape[1]} pairs, data preparation {t1 - t0:.3f} s, fit {fit_s:.3f} s, "
+              f"loss {loss!r}, weights {digest.hexdigest()[:16]}")
+    return 0
 
 
 def main() -> int:
@@ -46,6 +82,8 @@ def main() -> int:
     from quad_sim_driver.plant import PlantConfig
 
     args = _parse()
+    if args.retrain:
+        return retrain(args)
     learner = pipeline._apply(LearnerConfig(seed=args.seed), args.set)
     rig = pipeline.InProcessRig(learner, PlantConfig(seed=args.seed), log=lambda _line: None)
     session = rig.session

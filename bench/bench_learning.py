@@ -255,9 +255,11 @@ def main() -> int:
     cpu = cpu_end - cpu_start
     babble_train = re.search(r"in ([0-9.]+) s\b", b.message)
     training = sum(train) + (float(babble_train.group(1)) if babble_train else 0.0)
-    print(f"CPU of the graph's processes over the run: {cpu:.1f} s (user + system) of which training about "
-          f"{training:.1f} s (wall): {1e3 * (cpu - training) / (sim_s * 100.0):.3f} ms per 10 ms tick of robot "
-          f"time besides training; load at the end {os.getloadavg()[0]:.2f}")
+    print(f"CPU of the graph's processes over the run: {cpu:.1f} s (user + system) = "
+          f"{1e3 * cpu / (sim_s * 100.0):.3f} ms per 10 ms tick of robot time, training included; training took "
+          f"{training:.1f} s of wall, so about {1e3 * max(cpu - training, 0.0) / (sim_s * 100.0):.3f} ms per tick "
+          f"besides it (an underestimate when the machine is loaded: waiting counts in the training's wall "
+          f"time); load at the end {os.getloadavg()[0]:.2f}")
     out = {"rmse_deg": rm, "worst_deg": worst, "train_s": train, "wall_s": wall, "sim_s": sim_s, "task_s": task_s,
            "cpu_s": cpu,
            "babble": b.message, "args": vars(args)}
