@@ -29,6 +29,7 @@ learner:
     learning_rate: 0.003  # Adam step size
     batch_size: 512  # mini-batch size
     epochs_babble: 60  # epochs of the first training
+    min_steps_babble: 3000  # at least this many optimiser steps in a training after babbling (short babbling runs)
     epochs_refine: 5  # epochs of each retraining (run time)
     max_steps_refine: 600  # cap on steps per retraining (0 = none) (run time)
     weight_decay: 0.0  # Adam weight decay

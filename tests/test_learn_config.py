@@ -18,6 +18,8 @@ def test_committed_parameter_file_matches_the_defaults():
     ({"trial_duration": 0.0}, "trial_duration"), ({"lag_ticks": -1}, "lag_ticks"),
     ({"resume": True}, "checkpoint_dir"), ({"hidden": 0}, "hidden"), ({"kp": -1.0}, "kp"),
     ({"babble_high": 2.0}, "range"), ({"weighting": "newest"}, "weighting"), ({"smooth_window": 4}, "odd"),
+    ({"min_steps_babble": -1}, "min_steps_babble"), ({"babble_weight": 0.0}, "babble_weight"),
+    ({"stuck_error": 0.0}, "stuck_error"), ({"recover_max": float("nan")}, "recover_max"),
 ])
 def test_bad_settings_refused(changes, match):
     import dataclasses

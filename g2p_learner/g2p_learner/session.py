@@ -78,6 +78,8 @@ class LearnerConfig:
     learning_rate: float = field(default=3e-3, metadata={"doc": "Adam step size"})
     batch_size: int = field(default=512, metadata={"doc": "mini-batch size"})
     epochs_babble: int = field(default=60, metadata={"doc": "epochs of the first training"})
+    min_steps_babble: int = field(default=3000, metadata={
+        "doc": "at least this many optimiser steps in a training after babbling (short babbling runs)"})
     epochs_refine: int = field(default=5, metadata={"doc": "epochs of each retraining", "dynamic": True})
     max_steps_refine: int = field(default=600, metadata={"doc": "cap on steps per retraining (0 = none)",
                                                           "dynamic": True})
@@ -154,6 +156,8 @@ class LearnerConfig:
             raise ValueError(f"control_rate must be in [1, 5000] Hz, got {self.control_rate}")
         if not 0 <= self.limit_margin <= 0.5:
             raise ValueError(f"limit_margin must be in [0, 0.5] rad, got {self.limit_margin}")
+        if not 0 <= self.min_steps_babble <= 1_000_000:
+            raise ValueError(f"min_steps_babble must be in 0..1000000, got {self.min_steps_babble}")
         if not 0 <= self.lag_ticks <= 50:
             raise ValueError(f"lag_ticks must be in 0..50, got {self.lag_ticks}")
         if self.resume and not self.checkpoint_dir:
@@ -414,7 +418,10 @@ class LearnerSession:
         if self.maps is None:
             self.maps = InverseMaps(self.config.maps(), self.config.seed)
         self.maps.fit_scaler(Xb, self.dataset.free_mask(Xb))
-        epochs = None if not self.maps.trained else self.config.epochs_babble
+        # At least min_steps_babble optimiser steps: a short babbling run gives few steps per epoch,
+        # and its maps would otherwise stop far from where the data lead them.
+        steps_per_epoch = max(1, X.shape[1] // min(self.config.batch_size, X.shape[1]))
+        epochs = max(self.config.epochs_babble, -(-self.config.min_steps_babble // steps_per_epoch))
         loss, secs = self.maps.fit(X, Y, self.dataset.weights(self.config.weighting_config()), epochs=epochs)
         self.log(f"babbling: {len(seg)} ticks, {n_new} pairs, data set {len(self.dataset)}, "
                  f"loss {loss:.5f}, training {secs:.2f} s")
