@@ -34,6 +34,7 @@ import argparse
 import csv
 import math
 import shlex
+import statistics
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields, replace
@@ -389,6 +390,17 @@ def adaptation_verdict(report_dir: Path, settings: AdaptationSettings) -> tuple[
                      f"(before + {100 * settings.forget_tolerance:g} %)")
     else:
         lines.append("GOAL MISSED: no trial on the original plant after the change was recorded")
+    if summary.is_file():
+        # Not a goal: one trial against one trial is within the trial-to-trial spread, so also
+        # the medians of the last trials before the change and of the trials on the original plant again.
+        with open(summary) as fh:
+            all_trials = list(csv.DictReader(fh))
+        pre = [float(r["rmse_deg_mean"]) for r in all_trials if r.get("plant") == "original"][-5:]
+        post = [float(r["rmse_deg_mean"]) for r in all_trials if r.get("plant") == "original again"]
+        if pre and post:
+            lines.append(f"for comparison (not a goal): median of the last {len(pre)} trials before the change "
+                         f"{statistics.median(pre):.2f} deg (range {min(pre):.2f}-{max(pre):.2f}); median of the "
+                         f"{len(post)} trial(s) on the original plant again {statistics.median(post):.2f} deg")
     return ok_recover and ok_forget, lines
 
 
