@@ -45,7 +45,7 @@ from std_srvs.srv import SetBool
 from trajectory_msgs.msg import JointTrajectory
 
 from g2p_common.names import JOINT_NAMES, N_JOINTS
-from g2p_common.node_main import run_node
+from g2p_common.node_main import run_node, spin_until_shutdown
 from g2p_common.params import ParamBinder
 from g2p_common.qos import CONTROL, EVENTS, LATCHED
 from g2p_common.timeutil import s_to_stamp, stamp_to_ns
@@ -209,13 +209,7 @@ class LearnerNode(Node):
 
     # ------------------------------------------------------------------ services
     def _spin_services(self) -> None:
-        while self.context.ok():
-            try:
-                self._srv_executor.spin_once(timeout_sec=0.1)
-            except Exception as exc:  # keep serving; a shut-down context ends the loop
-                if not self.context.ok():
-                    return
-                self.get_logger().error(f"service thread: {type(exc).__name__}: {exc}")
+        spin_until_shutdown(self._srv_executor, self.context, self.get_logger().error)
 
     def _wait_phase(self, phase) -> str | None:
         """Wait until the phase ends; return a reason if the graph stopped ticking."""

@@ -29,10 +29,10 @@ import argparse
 import sys
 from collections.abc import Callable
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+
+from g2p_common.node_main import run_nodes
 
 STACK_NODES = ("sim_driver", "trajectory_generator", "tension_controller", "learner")
 
@@ -93,29 +93,8 @@ def run_stack(nodes: tuple[str, ...], ros_args: list[str]) -> int:
     from quad_sim_driver.executor import SlicedEventsExecutor
 
     # Every node but the driver runs on sim time; the driver's own override wins over this.
-    rclpy.init(args=[sys.argv[0], *ros_args, "--ros-args", "-p", "use_sim_time:=true"])
-    started: list[Node] = []
-    status = 0
-    try:
-        for name in nodes:
-            started.append(_FACTORIES[name]())
-        executor = SlicedEventsExecutor()
-        for node in started:
-            executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:
-        print(f"[ERROR] {exc}", file=sys.stderr)
-        status = 2
-    finally:
-        for node in reversed(started):
-            close = getattr(node, "close", None)
-            if callable(close):
-                close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+    return run_nodes([_FACTORIES[name] for name in nodes],
+                     [sys.argv[0], *ros_args, "--ros-args", "-p", "use_sim_time:=true"], SlicedEventsExecutor)
 
 
 def main(args: list[str] | None = None) -> int:

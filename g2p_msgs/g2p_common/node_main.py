@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
@@ -22,13 +22,31 @@ def run_node(
     Returns:
         the process exit status.
     """
+    return run_nodes([make_node], args, executor_factory)
+
+
+def run_nodes(
+    factories: Sequence[Callable[[], Node]],
+    args: list[str] | None = None,
+    executor_factory: Callable[[], Executor] = SingleThreadedExecutor,
+) -> int:
+    """:func:`run_node` for several nodes in one process, on one executor, built in order.
+
+    The nodes built before one that fails to start are closed and destroyed (in reverse order),
+    as all of them are at shutdown; a node's ``close()`` is called first where it has one.
+
+    Returns:
+        the process exit status.
+    """
     rclpy.init(args=args)
-    node = None
+    started: list[Node] = []
     status = 0
     try:
-        node = make_node()
+        for make_node in factories:
+            started.append(make_node())
         executor = executor_factory()
-        executor.add_node(node)
+        for node in started:
+            executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -36,10 +54,25 @@ def run_node(
         print(f"[ERROR] {exc}", file=sys.stderr)
         status = 2
     finally:
-        if node is not None:
+        for node in reversed(started):
             close = getattr(node, "close", None)
             if callable(close):
                 close()
             node.destroy_node()
         rclpy.try_shutdown()
     return status
+
+
+def spin_until_shutdown(executor: Executor, context, on_error: Callable[[str], None]) -> None:
+    """Spin ``executor`` in the calling thread (a service thread) until ``context`` shuts down.
+
+    An exception from a callback is reported through ``on_error`` and the spinning goes on;
+    one raised because the context is shutting down ends it.
+    """
+    while context.ok():
+        try:
+            executor.spin_once(timeout_sec=0.1)
+        except Exception as exc:  # keep serving; a shut-down context ends the loop
+            if not context.ok():
+                return
+            on_error(f"service thread: {type(exc).__name__}: {exc}")

@@ -29,7 +29,7 @@ from std_srvs.srv import SetBool, Trigger
 from g2p_common import qos
 from g2p_common.messages import joint_state_msg, parse_motor_command, tendon_state_msg
 from g2p_common.names import N_JOINTS, N_TENDONS
-from g2p_common.node_main import run_node
+from g2p_common.node_main import run_node, spin_until_shutdown
 from g2p_common.params import ParamBinder
 from g2p_common.timeutil import ns_to_stamp
 from g2p_common.validate import BadArrayError
@@ -162,13 +162,7 @@ class HwBridgeNode(Node):
                                f"{', CURVE on' if curve else ''}")
 
     def _spin_services(self) -> None:
-        while self.context.ok():
-            try:
-                self._srv_executor.spin_once(timeout_sec=0.1)
-            except Exception as exc:  # keep serving; a shut-down context ends the loop
-                if not self.context.ok():
-                    return
-                self._log_limited("services", f"service thread: {type(exc).__name__}: {exc}")
+        spin_until_shutdown(self._srv_executor, self.context, lambda text: self._log_limited("services", text))
 
     # --- DAQ -> ROS -----------------------------------------------------------------------
     def _receive_loop(self) -> None:
