@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from conftest import REPO, wait_for
 
 from g2p_common.names import JOINT_NAMES
@@ -75,7 +76,7 @@ def _read_bag(bag: Path) -> dict:
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    trials, desired, measured, events = [], {}, {}, 0
+    trials, desired, measured, events = [], {}, {}, []
     with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         for conn, _t, raw in reader.messages():
             if conn.topic not in ("/g2p/trial_result", "/g2p/desired", "/quad/joint_states", "/parameter_events"):
@@ -84,7 +85,7 @@ def _read_bag(bag: Path) -> dict:
             if conn.topic == "/g2p/trial_result":
                 trials.append(msg)
             elif conn.topic == "/parameter_events":
-                events += 1
+                events.append((msg.node, [p.name for p in msg.changed_parameters]))
             else:
                 stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
                 names = list(msg.joint_names if conn.topic == "/g2p/desired" else msg.name)
@@ -156,7 +157,12 @@ def test_experiment_and_adaptation_scripts_side_by_side(tmp_path):
     assert "GOAL" in (ad_out / "verdict.txt").read_text()
     assert "Adaptation (mean per-joint RMSE, deg):" in ad_stdout.read_text()
     assert (ad_out / "fig_adaptation_foot_paths.png").stat().st_size > 0
-    assert _read_bag(ad_out / "bag")["parameter_events"] >= 6  # three parameters changed, then restored
+    # Every parameter of the change set on the driver, then set back.
+    change = yaml.safe_load((REPO / "config" / "experiment_adaptation.yaml").read_text())["adaptation"]["change"]
+    driver_changes = [names for node, names in _read_bag(ad_out / "bag")["parameter_events"]
+                      if node.endswith("sim_driver")]
+    for name in change:
+        assert sum(name in names for names in driver_changes) >= 2, (name, driver_changes)
 
     # Two runs at once: their own domains and folders.
     domains = [next(line for line in (o / "run.yaml").read_text().splitlines() if line.startswith("ros_domain_id"))
