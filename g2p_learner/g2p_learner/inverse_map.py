@@ -177,7 +177,8 @@ class InverseMaps:
 
     # ------------------------------------------------------------------ training
     def fit(self, X: np.ndarray, Y: np.ndarray, weights: np.ndarray | None = None, *,
-            warm_start: bool = True, epochs: int | None = None, max_steps: int = 0) -> tuple[float, float]:
+            warm_start: bool = True, epochs: int | None = None, max_steps: int = 0,
+            min_steps: int = 0) -> tuple[float, float]:
         """Train on (X, Y); return (final weighted MSE over all data, seconds taken).
 
         Args:
@@ -188,6 +189,8 @@ class InverseMaps:
             epochs: passes over the data (default: config.epochs_babble for a cold start,
                 config.epochs_refine for a warm one).
             max_steps: cap on mini-batch steps (0 = none).
+            min_steps: at least this many mini-batch steps, rounded up to whole epochs (0 = none);
+                ``max_steps`` still caps them.
 
         Raises:
             ValueError: on mismatched shapes or when the scaler was never fitted.
@@ -222,6 +225,8 @@ class InverseMaps:
         bs = min(self.config.batch_size, n)
         steps_per_epoch = max(1, n // bs)
         total = epochs * steps_per_epoch
+        if min_steps > 0:
+            total = max(total, -(-min_steps // steps_per_epoch) * steps_per_epoch)  # in whole epochs
         if max_steps > 0:
             total = min(total, max_steps)
         step = 0

@@ -196,7 +196,6 @@ class TrialController:
         self._babble = babble
         self._blend_t0 = np.zeros(N_JOINTS)
         self._blend_end_s: float | None = None  # max(_blend_t0) + start_blend_s, None = to be computed
-        self._recovering = 0  # legs babbling free now
         self._stuck_s = np.zeros(N_LEGS)
         self._recover_t0 = np.full(N_LEGS, np.nan)
         self.recoveries = 0
@@ -275,15 +274,16 @@ class TrialController:
         assert x.shape == (N_LEGS, N_INPUTS)
         per_leg = self.maps.predict(x)
         if self._can_recover:
-            self._recover(t_s, q_meas, qd_now[0] - q_meas, per_leg)
+            self._recover(t_s, q_meas, qd_now[0] - q_meas, per_leg, task_now[0])
         return activations_from_legs(per_leg), task_now
 
-    def _recover(self, t_s: float, q_meas: np.ndarray, e: np.ndarray, per_leg: np.ndarray) -> None:
+    def _recover(self, t_s: float, q_meas: np.ndarray, e: np.ndarray, per_leg: np.ndarray,
+                 q_task: np.ndarray) -> None:
         """Detect stuck legs, babble them free, and restart their reference blend (in place on ``per_leg``)."""
         fb = self.fb
         far = np.any(np.abs(e[_JOINT_IDX]) > fb.stuck_error, axis=1)  # (4,)
         self._stuck_s = np.where(far, self._stuck_s + self.dt_s, 0.0)
-        if not self._recovering and self._stuck_s.max() < fb.stuck_time_s:
+        if np.isnan(self._recover_t0).all() and self._stuck_s.max() < fb.stuck_time_s:
             return  # no leg recovering and none stuck long enough to start: the loop below would do nothing
         babble = None
         for leg in range(N_LEGS):
@@ -293,15 +293,13 @@ class TrialController:
                     continue
                 self._recover_t0[leg] = t_s
                 self.recoveries += 1
-                self._recovering += 1
             inner = np.all((q_meas[joints] > self._inner_lo[joints]) & (q_meas[joints] < self._inner_hi[joints]))
             elapsed = t_s - self._recover_t0[leg]
             if (inner and elapsed >= 0.2) or elapsed >= fb.recover_max_s:
                 # Free again (or given up for now): follow the task from here.
                 self._recover_t0[leg] = np.nan
-                self._recovering -= 1
                 self._stuck_s[leg] = 0.0
-                self._offset[joints] = q_meas[joints] - self.sample(t_s)[0][joints]
+                self._offset[joints] = q_meas[joints] - q_task[joints]
                 self._blend_t0[joints] = t_s
                 self._blend_end_s = None
                 self._integral[joints] = 0.0

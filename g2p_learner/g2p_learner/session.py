@@ -420,9 +420,8 @@ class LearnerSession:
         self.maps.fit_scaler(Xb, self.dataset.free_mask(Xb))
         # At least min_steps_babble optimiser steps: a short babbling run gives few steps per epoch,
         # and its maps would otherwise stop far from where the data lead them.
-        steps_per_epoch = max(1, X.shape[1] // min(self.config.batch_size, X.shape[1]))
-        epochs = max(self.config.epochs_babble, -(-self.config.min_steps_babble // steps_per_epoch))
-        loss, secs = self.maps.fit(X, Y, self.dataset.weights(self.config.weighting_config()), epochs=epochs)
+        loss, secs = self.maps.fit(X, Y, self.dataset.weights(self.config.weighting_config()),
+                                   epochs=self.config.epochs_babble, min_steps=self.config.min_steps_babble)
         self.log(f"babbling: {len(seg)} ticks, {n_new} pairs, data set {len(self.dataset)}, "
                  f"loss {loss:.5f}, training {secs:.2f} s")
         return BabbleOutcome(n_new, len(self.dataset), loss, secs, float(seg.t_s[0]), float(seg.t_s[-1]))
