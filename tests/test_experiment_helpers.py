@@ -104,37 +104,53 @@ def _write(path: Path, rows: list[dict]) -> None:
         w.writerows(rows)
 
 
-def _report(tmp_path: Path, changed: list[float], restored: float, before: float = 2.0) -> Path:
-    summary = [{"trial": 1, "plant": "original", "rmse_deg_mean": 5.0},
-               {"trial": 2, "plant": "original", "rmse_deg_mean": before}]
-    summary += [{"trial": 3 + i, "plant": "changed", "rmse_deg_mean": v} for i, v in enumerate(changed)]
-    summary += [{"trial": 3 + len(changed), "plant": "original again", "rmse_deg_mean": restored}]
-    _write(tmp_path / "summary.csv", summary)
-    rows = [{"what": "before the change", "trial": 2, "rmse_deg_mean": before, "ratio_to_before": 1.0},
-            {"what": "right after the change", "trial": 3, "rmse_deg_mean": changed[0],
-             "ratio_to_before": changed[0] / before},
-            {"what": "after 5 refinements on the changed plant", "trial": 8, "rmse_deg_mean": changed[5],
-             "ratio_to_before": changed[5] / before},
-            {"what": "original plant again, first trial", "trial": 3 + len(changed), "rmse_deg_mean": restored,
-             "ratio_to_before": restored / before}]
+def _report(tmp_path: Path, changed: list[float], restored: list[float], before: list[float]) -> Path:
+    """A report folder: trial 1 after babbling, then ``before``, ``changed``, ``restored`` (deg)."""
+    values = [("original", 5.0)] + [("original", v) for v in before]
+    values += [("changed", v) for v in changed] + [("original again", v) for v in restored]
+    _write(tmp_path / "summary.csv", [{"trial": k + 1, "plant": plant, "rmse_deg_mean": v}
+                                      for k, (plant, v) in enumerate(values)])
+    first_changed = 2 + len(before)
+    rows = [{"what": "before the change", "trial": first_changed - 1, "rmse_deg_mean": before[-1]},
+            {"what": "right after the change", "trial": first_changed, "rmse_deg_mean": changed[0]}]
+    if len(changed) > 5:
+        rows.append({"what": "after 5 refinements on the changed plant", "trial": first_changed + 5,
+                     "rmse_deg_mean": changed[5]})
+    rows.append({"what": "original plant again, first trial", "trial": first_changed + len(changed),
+                 "rmse_deg_mean": restored[0]})
     _write(tmp_path / "adaptation.csv", rows)
     return tmp_path
 
 
 def test_verdict_met_and_missed(tmp_path):
     ad = ex.load_adaptation(CONFIG / "experiment_adaptation.yaml")
-    (tmp_path / "a").mkdir()
-    ok, lines = ex.adaptation_verdict(_report(tmp_path / "a", [6, 5, 4, 2.9, 2.5, 2.2, 2.0], 2.1), ad)
+    assert ad.baseline_trials == 5 and ad.restored_trials >= 3
+
+    def verdict(name, changed, restored, before=(2.4, 1.6, 2.0, 2.2, 1.8)):
+        (tmp_path / name).mkdir()
+        return ex.adaptation_verdict(_report(tmp_path / name, changed, list(restored), list(before)), ad)
+
+    # The pre-change RMSE is the median of the last five trials (2.0), not the last one (1.8).
+    ok, lines = verdict("a", [6, 5, 4, 2.9, 2.5, 2.2, 2.0], [2.3, 2.1, 2.0])
     assert ok, lines
-    assert any("after 3 refinement(s)" in line for line in lines)
-    (tmp_path / "b").mkdir()
-    ok, lines = ex.adaptation_verdict(_report(tmp_path / "b", [6, 5, 4, 3.5, 3.4, 3.2, 3.1], 2.1), ad)
-    assert not ok and any("GOAL MISSED: back within" in line for line in lines)
-    (tmp_path / "c").mkdir()
-    ok, lines = ex.adaptation_verdict(_report(tmp_path / "c", [6, 2.5, 2, 2, 2, 2, 2], 3.0), ad)
-    assert not ok and any("GOAL MISSED: on the original plant" in line for line in lines)
+    assert lines[0].startswith("before the change: 2.00 deg, median of 5 trial(s) (trials 2-6")
+    assert any("GOAL MET: back within 1.5 x the pre-change RMSE (3.00 deg) after 3 refinement(s)" in line
+               for line in lines)
+    assert any("GOAL MET: on the original plant again 2.10 deg, median of 3 trial(s)" in line for line in lines)
+    ok, lines = verdict("b", [6, 5, 4, 3.5, 3.4, 3.2, 3.1], [2.1, 2.1, 2.1])
+    assert not ok and any("GOAL MISSED: back within" in line and "never" in line for line in lines)
+    ok, lines = verdict("c", [6, 2.5, 2, 2, 2, 2, 2], [3.0, 2.3, 2.5])
+    assert not ok and any("GOAL MISSED: on the original plant again 2.50 deg" in line for line in lines)
+    # Only the last five trials before the change count: an early bad trial does not lift the baseline.
+    ok, lines = verdict("d", [6, 2.5, 2, 2, 2, 2, 2], [2.5, 2.5, 2.5], before=(9, 9, 9, 2, 2, 2, 2, 2))
+    assert not ok and lines[0].startswith("before the change: 2.00 deg, median of 5 trial(s) (trials 5-9")
+    ok, lines = verdict("e", [6, 5], [2.0])
+    assert not ok and any("not within the 1 refinement(s) run on the changed plant" in line for line in lines)
     with pytest.raises(ex.ExperimentError, match=r"adaptation\.csv is missing"):
         ex.adaptation_verdict(tmp_path, ad)
+    (tmp_path / "a" / "summary.csv").unlink()
+    with pytest.raises(ex.ExperimentError, match=r"summary\.csv is missing"):
+        ex.adaptation_verdict(tmp_path / "a", ad)
 
 
 # ----------------------------------------------------------------------------- progress line

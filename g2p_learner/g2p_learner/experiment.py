@@ -23,10 +23,11 @@
   give (its strength times the stall tension at the amplifier's full input, less the spool's
   and cable's friction, and at most the activation-1 tension). It prints the worst case per
   tendon and exits 0 if the task stays within reach, 4 if not.
-- ``verdict`` reads a report's ``adaptation.csv`` and says whether the goals were met: back
-  within ``recovery_ratio`` times the pre-change RMSE within ``recovery_within`` refinements
-  on the changed plant, and on the original plant afterwards no worse than before (within
-  ``forget_tolerance``). It prints one line per goal and exits 0 (met), 5 (missed) or 1.
+- ``verdict`` reads a report's ``summary.csv`` and ``adaptation.csv`` and says whether the
+  goals were met: back within ``recovery_ratio`` times the pre-change RMSE (the median of the
+  last ``baseline_trials`` trials before the change) within ``recovery_within`` refinements
+  on the changed plant, and on the original plant afterwards (the median of its trials) no
+  worse than before (within ``forget_tolerance``). It prints one line per goal and exits 0 (met), 5 (missed) or 1.
 """
 from __future__ import annotations
 
@@ -94,7 +95,8 @@ class AdaptationSettings:
     change: dict[str, Any] = field(default_factory=dict)
     max_load_share: float = 0.9
     changed_trials: int = 10
-    restored_trials: int = 2
+    restored_trials: int = 3
+    baseline_trials: int = 5
     recovery_ratio: float = 1.5
     recovery_within: int = 5
     forget_tolerance: float = 0.1
@@ -112,8 +114,8 @@ class AdaptationSettings:
                 raise ExperimentError(f"adaptation.change.motor_strength needs {N_TENDONS} numbers (contract order)")
         if not 0 < self.max_load_share <= 1:
             raise ExperimentError(f"max_load_share must be in (0, 1], got {self.max_load_share}")
-        if self.changed_trials < 1 or self.restored_trials < 1:
-            raise ExperimentError("changed_trials and restored_trials must be >= 1")
+        if self.changed_trials < 1 or self.restored_trials < 1 or self.baseline_trials < 1:
+            raise ExperimentError("changed_trials, restored_trials and baseline_trials must be >= 1")
         if not self.recovery_ratio >= 1:
             raise ExperimentError(f"recovery_ratio must be >= 1, got {self.recovery_ratio}")
 
@@ -329,78 +331,83 @@ def check_reach(change: dict[str, Any], max_load_share: float, task_params: dict
 
 
 # ----------------------------------------------------------------------------- verdict
+def _trials_by_plant(summary: Path) -> dict[str, list[tuple[int, float]]]:
+    try:
+        with open(summary) as fh:
+            rows = list(csv.DictReader(fh))
+    except FileNotFoundError:
+        raise ExperimentError(f"{summary} is missing: make the report first") from None
+    out: dict[str, list[tuple[int, float]]] = {}
+    for r in rows:
+        out.setdefault(r.get("plant", ""), []).append((int(r["trial"]), float(r["rmse_deg_mean"])))
+    return out
+
+
+def _span(trials: Sequence[tuple[int, float]]) -> str:
+    first, last = trials[0][0], trials[-1][0]
+    values = [v for _, v in trials]
+    where = f"trial {first}" if first == last else f"trials {first}-{last}"
+    return where if len(values) == 1 else f"{where}, range {min(values):.2f}-{max(values):.2f}"
+
+
 def adaptation_verdict(report_dir: Path, settings: AdaptationSettings) -> tuple[bool, list[str]]:
-    """Goals of the adaptation run from a report's adaptation.csv.
+    """Goals of the adaptation run from a report's summary.csv and adaptation.csv.
+
+    The pre-change RMSE is the median of the last ``baseline_trials`` trials before the change,
+    and the original plant afterwards is judged by the median of its trials: a single trial
+    against a single trial is within the trial-to-trial spread. The single trials are printed
+    beside them.
 
     Returns:
         (all goals met, lines to print).
 
     Raises:
-        ExperimentError: if the report has no adaptation table.
+        ExperimentError: if the report has no adaptation table or no summary.
     """
-    path = Path(report_dir) / "adaptation.csv"
+    report_dir = Path(report_dir)
+    path = report_dir / "adaptation.csv"
     try:
         with open(path) as fh:
-            rows = list(csv.DictReader(fh))
+            rows = {r["what"]: r for r in csv.DictReader(fh)}
     except FileNotFoundError:
         raise ExperimentError(f"{path} is missing: the bag shows no plant change (were /parameter_events "
                               f"recorded?)") from None
-    by = {r["what"]: r for r in rows}
-    before = float(by["before the change"]["rmse_deg_mean"])
-    lines = [f"before the change: {before:.2f} deg (trial {by['before the change']['trial']})"]
-    after = by.get("right after the change")
-    if after:
-        lines.append(f"right after the change: {float(after['rmse_deg_mean']):.2f} deg "
-                     f"({float(after['ratio_to_before']):.2f} x before)")
-    for k in (5, 10):
-        r = by.get(f"after {k} refinements on the changed plant")
-        if r:
-            lines.append(f"after {k} refinements on the changed plant: {float(r['rmse_deg_mean']):.2f} deg "
-                         f"({float(r['ratio_to_before']):.2f} x before)")
+    by_plant = _trials_by_plant(report_dir / "summary.csv")
+    pre = by_plant.get("original", [])[-settings.baseline_trials:]
+    changed = by_plant.get("changed", [])
+    post = by_plant.get("original again", [])
+    if not pre or not changed:
+        raise ExperimentError(f"{report_dir / 'summary.csv'} has no trials before or after the change")
+    before = statistics.median(v for _, v in pre)
+    lines = [f"before the change: {before:.2f} deg, median of {len(pre)} trial(s) ({_span(pre)}; "
+             f"the last one {pre[-1][1]:.2f})"]
+    for what, r in rows.items():
+        if what == "right after the change" or what.startswith("after "):
+            value = float(r["rmse_deg_mean"])
+            lines.append(f"{what}: {value:.2f} deg (trial {r['trial']}, {value / before:.2f} x before)")
     goal = settings.recovery_ratio * before
-    # The trials on the changed plant are right after (0 refinements) then 1, 2, ... refinements.
-    changed = [r for r in rows if r["what"].startswith("after ") or r["what"] == "right after the change"]
-    recovered = None
-    trials: list[dict[str, str]] = []
-    summary = Path(report_dir) / "summary.csv"
-    if summary.is_file() and after:
-        with open(summary) as fh:
-            trials = [r for r in csv.DictReader(fh) if r.get("plant") == "changed"]
-        for k, r in enumerate(trials):
-            if float(r["rmse_deg_mean"]) <= goal:
-                recovered = k
-                break
-    elif changed:
-        recovered = next((i for i, r in enumerate(changed) if float(r["rmse_deg_mean"]) <= goal), None)
+    # The trials on the changed plant are right after (0 refinements), then 1, 2, ... refinements.
+    recovered = next((k for k, (_, v) in enumerate(changed) if v <= goal), None)
     ok_recover = recovered is not None and recovered <= settings.recovery_within
-    when = "never" if recovered is None else f"after {recovered} refinement(s)"
-    n_changed = len(trials) if summary.is_file() and after else len(changed)
-    if recovered is None and n_changed <= settings.recovery_within:
-        when = f"not within the {max(n_changed - 1, 0)} refinement(s) run on the changed plant"
+    if recovered is not None:
+        when = f"after {recovered} refinement(s)"
+    elif len(changed) <= settings.recovery_within:
+        when = f"not within the {len(changed) - 1} refinement(s) run on the changed plant"
+    else:
+        when = "never"
     lines.append(f"GOAL {'MET' if ok_recover else 'MISSED'}: back within {settings.recovery_ratio:g} x the "
                  f"pre-change RMSE ({goal:.2f} deg) {when}; goal: within {settings.recovery_within}")
-    restored = by.get("original plant again, first trial")
     ok_forget = False
-    if restored:
-        value = float(restored["rmse_deg_mean"])
+    if post:
+        value = statistics.median(v for _, v in post)
         limit = before * (1 + settings.forget_tolerance)
         ok_forget = value <= limit
-        lines.append(f"GOAL {'MET' if ok_forget else 'MISSED'}: on the original plant again {value:.2f} deg "
-                     f"(trial {restored['trial']}, {value / before:.2f} x before); goal: <= {limit:.2f} deg "
+        lines.append(f"GOAL {'MET' if ok_forget else 'MISSED'}: on the original plant again {value:.2f} deg, "
+                     f"median of {len(post)} trial(s) ({_span(post)}; the first one {post[0][1]:.2f}), "
+                     f"{value / before:.2f} x before; goal: <= {limit:.2f} deg "
                      f"(before + {100 * settings.forget_tolerance:g} %)")
     else:
         lines.append("GOAL MISSED: no trial on the original plant after the change was recorded")
-    if summary.is_file():
-        # Not a goal: one trial against one trial is within the trial-to-trial spread, so also
-        # the medians of the last trials before the change and of the trials on the original plant again.
-        with open(summary) as fh:
-            all_trials = list(csv.DictReader(fh))
-        pre = [float(r["rmse_deg_mean"]) for r in all_trials if r.get("plant") == "original"][-5:]
-        post = [float(r["rmse_deg_mean"]) for r in all_trials if r.get("plant") == "original again"]
-        if pre and post:
-            lines.append(f"for comparison (not a goal): median of the last {len(pre)} trials before the change "
-                         f"{statistics.median(pre):.2f} deg (range {min(pre):.2f}-{max(pre):.2f}); median of the "
-                         f"{len(post)} trial(s) on the original plant again {statistics.median(post):.2f} deg")
     return ok_recover and ok_forget, lines
 
 
