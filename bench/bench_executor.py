@@ -5,7 +5,7 @@ answer triggers the next ping. Both nodes are on one executor, as the nodes of `
 are, so every round trip is two deliveries through DDS inside the process and two callbacks.
 Prints round trips per second and microseconds per callback for:
 
-- ``slices``: ``quad_sim_driver.executor.SlicedEventsExecutor`` as it is (the C++ loop runs all
+- ``slices``: ``g2p_common.executor.SlicedEventsExecutor`` as it is (the C++ loop runs all
   callbacks of a slice before returning to Python);
 - ``spin_once``: the same EventsExecutor driven by one ``spin_once`` per callback (how
   SlicedEventsExecutor spun before), for comparison.
@@ -38,7 +38,7 @@ def _run(mode: str, seconds: float) -> float:
     from rclpy.experimental import EventsExecutor
     from std_msgs.msg import Int64
 
-    from quad_sim_driver.executor import SlicedEventsExecutor
+    from g2p_common.executor import SlicedEventsExecutor
 
     rclpy.init()
     context = rclpy.get_default_context()  # SlicedEventsExecutor's EventsExecutor uses the default context

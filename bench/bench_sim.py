@@ -54,9 +54,9 @@ def run_relay(role: str) -> int:
     from sensor_msgs.msg import JointState
 
     from g2p_common import qos
+    from g2p_common.executor import SlicedEventsExecutor
     from g2p_common.node_main import run_node
     from g2p_msgs.msg import Activation, MotorCommand
-    from quad_sim_driver.executor import SlicedEventsExecutor
 
     class Relay(Node):
         def __init__(self) -> None:

@@ -354,7 +354,7 @@ def _result_msg(out: TrialOutcome) -> TrialResult:
 
 
 def _executor():
-    from quad_sim_driver.executor import SlicedEventsExecutor
+    from g2p_common.executor import SlicedEventsExecutor
 
     return SlicedEventsExecutor()
 

@@ -26,6 +26,8 @@ import re
 from pathlib import Path
 from typing import Any
 
+from g2p_common.type_import import InterfaceImportError, import_interface
+
 PRIMITIVE_TYPES = frozenset({
     "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
     "int32", "uint32", "int64", "uint64", "string", "wstring",
@@ -65,13 +67,16 @@ def import_message_type(type_name: str) -> Any:
     """
     pkg, name = _split(type_name)
     try:
-        module = importlib.import_module(f"{pkg}.msg")
-    except ImportError:
-        raise UnknownTypeError(
-            f"message type {type_name}: package {pkg!r} is not installed here (source the workspace that "
-            f"builds it, e.g. `source scripts/env.sh`)") from None
-    cls = getattr(module, name, None)
-    if cls is None or not hasattr(cls, "_TYPE_SUPPORT"):
+        cls = import_interface(pkg, "msg", name)
+    except InterfaceImportError as exc:
+        if exc.missing_package:
+            raise UnknownTypeError(
+                f"message type {type_name}: package {pkg!r} is not installed here (source the workspace that "
+                f"builds it, e.g. `source scripts/env.sh`)") from None
+        raise UnknownTypeError(f"message type {type_name}: package {pkg!r} has no message {name!r}") from None
+    except ImportError as exc:
+        raise UnknownTypeError(f"message type {type_name}: importing {pkg}.msg failed: {exc}") from None
+    if not hasattr(cls, "_TYPE_SUPPORT"):
         raise UnknownTypeError(f"message type {type_name}: package {pkg!r} has no message {name!r}")
     return cls
 

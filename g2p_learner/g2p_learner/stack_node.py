@@ -90,7 +90,7 @@ def run_stack(nodes: tuple[str, ...], ros_args: list[str]) -> int:
     Returns:
         the process exit status (2 when a node refused its parameters).
     """
-    from quad_sim_driver.executor import SlicedEventsExecutor
+    from g2p_common.executor import SlicedEventsExecutor
 
     # Every node but the driver runs on sim time; the driver's own override wins over this.
     return run_nodes([_FACTORIES[name] for name in nodes],

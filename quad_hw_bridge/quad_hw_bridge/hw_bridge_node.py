@@ -365,7 +365,7 @@ class HwBridgeNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    from quad_sim_driver.executor import SlicedEventsExecutor
+    from g2p_common.executor import SlicedEventsExecutor
 
     # The events executor: the least Python work per forwarded command (MultiThreadedExecutor
     # before: see the package README, "Measured").

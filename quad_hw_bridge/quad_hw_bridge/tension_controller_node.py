@@ -210,7 +210,7 @@ class TensionControllerNode(Node):
 def _executor():
     # The events executor dispatches each message with far less Python work than the
     # SingleThreadedExecutor (two messages per control tick here, plus /clock).
-    from quad_sim_driver.executor import SlicedEventsExecutor
+    from g2p_common.executor import SlicedEventsExecutor
 
     return SlicedEventsExecutor()
 

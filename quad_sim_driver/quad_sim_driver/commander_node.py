@@ -19,13 +19,13 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from g2p_common import qos
+from g2p_common.executor import SlicedEventsExecutor
 from g2p_common.messages import motor_command_msg
 from g2p_common.names import N_TENDONS
 from g2p_common.node_main import run_node
 from g2p_common.params import ParamBinder
 from g2p_common.timeutil import stamp_to_s
 from g2p_msgs.msg import MotorCommand
-from quad_sim_driver.executor import SlicedEventsExecutor
 
 
 @dataclass(frozen=True)

@@ -38,6 +38,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from g2p_common import qos
+from g2p_common.executor import SlicedEventsExecutor
 from g2p_common.messages import joint_state_msg, parse_motor_command, tendon_state_msg
 from g2p_common.names import N_TENDONS
 from g2p_common.node_main import run_node
@@ -45,7 +46,6 @@ from g2p_common.params import ParamBinder
 from g2p_common.timeutil import NS_PER_S, ns_to_stamp, stamp_to_ns
 from g2p_common.validate import BadArrayError
 from g2p_msgs.msg import MotorCommand, TendonState
-from quad_sim_driver.executor import SlicedEventsExecutor
 from quad_sim_driver.plant import PhysicsError, PlantConfig, QuadPlant, validate_config
 
 CLOCK_MODES = ("lockstep", "realtime")

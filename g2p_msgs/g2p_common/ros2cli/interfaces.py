@@ -10,6 +10,7 @@ import importlib
 from typing import Any
 
 from g2p_common.ros2cli.errors import CliError
+from g2p_common.type_import import InterfaceImportError, import_interface
 
 _KINDS = {"msg": "message", "srv": "service"}
 
@@ -29,23 +30,21 @@ def _import(name: str, kind: str) -> Any:
     pkg, ns, iface = _split(name, kind)
     what = _KINDS[kind]
     try:
-        module = importlib.import_module(f"{pkg}.{ns}")
-    except ModuleNotFoundError as exc:
-        if exc.name in (pkg, f"{pkg}.{ns}"):
+        return import_interface(pkg, ns, iface)
+    except InterfaceImportError as exc:
+        if exc.missing_package:
             hint = "is the package built, and is the workspace sourced (source scripts/env.sh)?"
             raise CliError(
                 f"The passed {what} type '{name}' is invalid: no interface package {pkg}.{ns} ({hint})"
             ) from None
-        raise CliError(f"The passed {what} type '{name}' is invalid: importing {pkg}.{ns} failed: {exc}") from None
-    cls = getattr(module, iface, None)
-    if cls is None:
         fits = (lambda c: hasattr(c, "Request")) if kind == "srv" else (lambda c: hasattr(c, "SLOT_TYPES"))
-        known = sorted(n for n in dir(module) if n[:1].isupper() and fits(getattr(module, n)))
+        known = sorted(n for n in dir(exc.module) if n[:1].isupper() and fits(getattr(exc.module, n)))
         raise CliError(
             f"The passed {what} type '{name}' is invalid: {pkg}/{ns} has no {iface}"
             + (f" (it has: {', '.join(known)})" if known else "")
-        )
-    return cls
+        ) from None
+    except ImportError as exc:
+        raise CliError(f"The passed {what} type '{name}' is invalid: importing {pkg}.{ns} failed: {exc}") from None
 
 
 def load_message(name: str) -> type:
