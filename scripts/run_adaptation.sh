@@ -5,13 +5,15 @@
 # heavier legs, more friction; checked first to leave the task within reach of the weakened
 # motors) and refinement goes on; at the end the original plant is set again and refined on.
 #
-#   scripts/run_adaptation.sh                         # 5 min babbling, 15 + 11 + 2 trials of 20 s
+#   scripts/run_adaptation.sh                         # 5 min babbling, 15 + 11 + 3 trials of 20 s
 #   scripts/run_adaptation.sh --babble-s 5 --trials 2 --changed-trials 2 --restored-trials 1 --trial-s 4
 #
 # The results folder holds what scripts/run_experiment.sh writes, plus adaptation.csv (RMSE
 # before the change, right after, after 5 and 10 more refinements, on the original plant
 # again), fig_adaptation_foot_paths.png, reach.txt (the reach check) and verdict.txt (the goals:
-# back within 1.5 x the pre-change RMSE within 5 refinements; no worse on the original plant).
+# back within 1.5 x the pre-change RMSE within 5 refinements; no worse on the original plant;
+# the pre-change RMSE is the median of the last 5 trials before the change, the original
+# plant's the median of its trials at the end).
 set -euo pipefail
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 G2P_COMMAND_LINE="$0 $*"
