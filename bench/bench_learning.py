@@ -240,9 +240,10 @@ def main() -> int:
           f"{args.trial_duration:g} s trials, task {args.task}, seed {args.seed}, learner {args.set or 'defaults'}, "
           f"plant {args.plant or 'default'}, layout {args.layout}")
     print(f"babbling: {b.message}")
-    print("trial | RMSE mean (deg) | worst joint (deg) | retrain (s) | data set | feedback")
+    print("trial | RMSE mean (deg) | worst joint (deg) | retrain (s) | data set | feedback | stuck-leg recoveries")
     for x, m, w, t in zip(r.results, rm, worst, train, strict=True):
-        print(f"{x.trial:5d} | {m:15.3f} | {w:17.3f} | {t:11.2f} | {x.dataset_size:8d} | {x.feedback}")
+        print(f"{x.trial:5d} | {m:15.3f} | {w:17.3f} | {t:11.2f} | {x.dataset_size:8d} | {str(x.feedback):8} | "
+              f"{x.recoveries} ({x.recovery_seconds:.1f} s)")
     if len(rm) >= 5:
         print(f"median RMSE of the last 5 trials: {np.median(rm[-5:]):.3f} deg; last {rm[-1]:.3f} deg; "
               f"first/median-last-5 ratio {rm[0] / max(np.median(rm[-5:]), 1e-9):.2f}")
@@ -261,7 +262,7 @@ def main() -> int:
           f"besides it (an underestimate when the machine is loaded: waiting counts in the training's wall "
           f"time); load at the end {os.getloadavg()[0]:.2f}")
     out = {"rmse_deg": rm, "worst_deg": worst, "train_s": train, "wall_s": wall, "sim_s": sim_s, "task_s": task_s,
-           "cpu_s": cpu,
+           "cpu_s": cpu, "recoveries": [int(x.recoveries) for x in r.results],
            "babble": b.message, "args": vars(args)}
     if args.oracle:
         plant_sets = {k: _value(v) for k, _, v in (s.partition(":=") for s in args.plant)}

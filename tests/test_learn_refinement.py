@@ -172,7 +172,8 @@ def test_a_stuck_leg_babbles_free_then_blends_back_into_the_task():
     ref = ctl2.reference(t)[0][2:4]
     assert np.all((ref > 0.52) & (ref < 0.65))  # on its way from where the leg came free to the task
     np.testing.assert_allclose(ctl2.reference(t + 1.0)[0][2:4], 0.5, atol=1e-9)  # the task again after the blend
-    assert ctl2.recoveries == 1 and ctl2.recovery_s > 0
+    # Stuck from t = 0.01 s, babbling from 0.5 s of it to 1.2 s: 0.7 s of one leg in a recovery.
+    assert ctl2.recoveries == 1 and ctl2.recovery_s == pytest.approx(0.7, abs=0.015)
 
 
 def test_no_recovery_without_feedback_or_when_switched_off():

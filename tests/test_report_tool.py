@@ -185,7 +185,8 @@ def write_run(folder: Path, offsets_rad: list[np.ndarray], trial_s: float = 4.0,
             tick(qd + (off if k >= n_ticks // 2 else 5 * off), 2, i + 1, qd)
         res = TrialResult(trial=i + 1, kind="trot", rmse=[float(v) * reported_scale for v in np.abs(off)],
                           rmse_mean=float(np.mean(np.abs(off))) * reported_scale, dataset_size=1000 * (i + 1),
-                          train_loss=0.01, train_seconds=0.5, feedback=True)
+                          train_loss=0.01, train_seconds=0.5, feedback=True, recoveries=i % 3,
+                          recovery_seconds=0.75 * (i % 3))
         res.start = _stamp(start)
         res.end = _stamp(t_ns - DT_NS)
         res.header.stamp = _stamp(t_ns)
@@ -224,7 +225,12 @@ def test_recomputed_rmse_is_the_last_half_error(tmp_path):
         for j, name in enumerate(JOINT_NAMES):
             assert float(row[f"rmse_deg_{name}"]) == pytest.approx(math.degrees(abs(off[j])), abs=1e-4)
             assert float(row[f"learner_rmse_deg_{name}"]) == pytest.approx(math.degrees(abs(off[j])), abs=1e-4)
+    # The learner's stuck-leg recoveries of each trial are carried into the summary.
+    assert [int(r["recoveries"]) for r in rows] == [0, 1, 2, 0]
+    assert [float(r["recovery_s"]) for r in rows] == [0.0, 0.75, 1.5, 0.0]
     text = rep.files["summary_txt"].read_text()
+    assert "stuck: stuck-leg recoveries in the trial" in text
+    assert [line.split()[-1] for line in text.splitlines() if line[:5].strip().isdigit()] == ["0", "1", "2", "0"]
     assert "trial 1 runs the maps trained on babbling alone" in text.lower()
     assert "Babbling: 2.0 s" in text
     assert not rep.adaptation

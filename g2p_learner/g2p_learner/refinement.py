@@ -199,7 +199,7 @@ class TrialController:
         self._stuck_s = np.zeros(N_LEGS)
         self._recover_t0 = np.full(N_LEGS, np.nan)
         self.recoveries = 0
-        self.recovery_s = 0.0
+        self.recovery_s = 0.0  # robot time legs spent babbling in recoveries, summed over legs
 
     def reference(self, t_s: float, task: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -303,8 +303,8 @@ class TrialController:
                 self._blend_t0[joints] = t_s
                 self._blend_end_s = None
                 self._integral[joints] = 0.0
-                self.recovery_s += elapsed
                 continue
+            self.recovery_s += self.dt_s
             if babble is None:
                 babble = self._babble.activation(max(t_s, 0.0))
             per_leg[leg] = babble[_TENDON_IDX[leg]]

@@ -105,6 +105,9 @@ class TrialRecord:
     feedback: bool
     order: int
     """Position of the message among the bag's trial results (log-time order)."""
+    recoveries: int = 0
+    """Stuck-leg recoveries in the trial (0 in bags recorded before the field existed)."""
+    recovery_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -288,7 +291,8 @@ def read_run(path: Path) -> Run:
                 trial=int(msg.trial), kind=str(msg.kind), start_ns=_stamp_ns(msg.start), end_ns=_stamp_ns(msg.end),
                 rmse_rad=rmse, rmse_mean_rad=float(msg.rmse_mean), dataset_size=int(msg.dataset_size),
                 train_loss=float(msg.train_loss), train_seconds=float(msg.train_seconds),
-                feedback=bool(getattr(msg, "feedback", False)), order=len(trials)))
+                feedback=bool(getattr(msg, "feedback", False)), order=len(trials),
+                recoveries=int(getattr(msg, "recoveries", 0)), recovery_s=float(getattr(msg, "recovery_seconds", 0.0))))
         elif topic == TOPIC_PARAMETER_EVENTS:
             for group, declared in ((msg.new_parameters, True), (msg.changed_parameters, False)):
                 values = {p.name: _parameter_value(p.value) for p in group if p.name in PLANT_PARAMETERS}
@@ -501,6 +505,8 @@ def summary_rows(trials: Sequence[TrialEval], phases: Sequence[PlantPhase]) -> l
         row["dataset_size"] = r.dataset_size
         row["train_loss"] = f"{r.train_loss:.6g}"
         row["train_s"] = f"{r.train_seconds:.3f}"
+        row["recoveries"] = r.recoveries
+        row["recovery_s"] = f"{r.recovery_s:.2f}"
         rows.append(row)
     return rows
 
@@ -517,7 +523,7 @@ def format_table(trials: Sequence[TrialEval], phases: Sequence[PlantPhase], run:
     lines.append("Per-joint RMSE (deg) over the last half of each trial, recomputed from the bag.")
     lines.append("Trial 1 runs the maps trained on babbling alone; trial k+1 the maps after k refinements.")
     head = f"{'trial':>5}  {'after':<16}" + (f"{'plant':<15}" if with_plant else "")
-    head += "".join(f"{s:>8}" for s in short) + f"{'mean':>8}{'learner':>9}"
+    head += "".join(f"{s:>8}" for s in short) + f"{'mean':>8}{'learner':>9}{'stuck':>7}"
     lines.append(head)
     lines.append("-" * len(head))
     for ev in trials:
@@ -526,8 +532,11 @@ def format_table(trials: Sequence[TrialEval], phases: Sequence[PlantPhase], run:
         if with_plant:
             line += f"{phases[ev.phase].label:<15}"
         line += "".join(f"{v:8.2f}" for v in ev.rmse_deg)
-        line += f"{float(np.mean(ev.rmse_deg)):8.2f}{r.rmse_mean_rad * RAD2DEG:9.2f}"
+        line += f"{float(np.mean(ev.rmse_deg)):8.2f}{r.rmse_mean_rad * RAD2DEG:9.2f}{r.recoveries:7d}"
         lines.append(line)
+    if any(ev.record.recoveries for ev in trials):
+        lines.append("stuck: stuck-leg recoveries in the trial (a leg far from its path babbled free, then "
+                     "blended back in).")
     if with_plant:
         lines.append("")
         for ph in phases:

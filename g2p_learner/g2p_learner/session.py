@@ -185,6 +185,7 @@ class TrialOutcome:
     feedback: bool
     samples: int
     recoveries: int = 0
+    recovery_s: float = 0.0
 
 
 @dataclass
@@ -469,7 +470,8 @@ class LearnerSession:
         loss, secs = self.learn_trial(seg, retrain)
         out = TrialOutcome(number, phase.kind, float(log.t_s[0]), float(log.t_s[-1]), [float(v) for v in rmse],
                            float(np.mean(rmse)), len(self.dataset), loss, secs, phase.feedback, len(log),
-                           phase.controller.recoveries if phase.controller is not None else 0)
+                           phase.controller.recoveries if phase.controller is not None else 0,
+                           phase.controller.recovery_s if phase.controller is not None else 0.0)
         self.outcomes.append(out)
         return out
 

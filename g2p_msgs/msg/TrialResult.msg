@@ -17,3 +17,7 @@ float64 train_loss
 float64 train_seconds
 # Whether position-error feedback was on during the trial.
 bool feedback
+# Stuck-leg recoveries during the trial (a leg far from its reference for long enough babbles
+# free, then blends back into the task) and the robot time legs spent babbling in them (s).
+uint32 recoveries
+float64 recovery_seconds
