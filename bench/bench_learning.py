@@ -242,7 +242,7 @@ def main() -> int:
     print(f"babbling: {b.message}")
     print("trial | RMSE mean (deg) | worst joint (deg) | retrain (s) | data set | feedback | stuck-leg recoveries")
     for x, m, w, t in zip(r.results, rm, worst, train, strict=True):
-        print(f"{x.trial:5d} | {m:15.3f} | {w:17.3f} | {t:11.2f} | {x.dataset_size:8d} | {str(x.feedback):8} | "
+        print(f"{x.trial:5d} | {m:15.3f} | {w:17.3f} | {t:11.2f} | {x.dataset_size:8d} | {x.feedback!s:8} | "
               f"{x.recoveries} ({x.recovery_seconds:.1f} s)")
     if len(rm) >= 5:
         print(f"median RMSE of the last 5 trials: {np.median(rm[-5:]):.3f} deg; last {rm[-1]:.3f} deg; "
