@@ -30,14 +30,43 @@ RESULT_FILES = ("bag/metadata.yaml", "maps/maps.pt", "summary.csv", "summary.txt
                 "fig3_foot_paths.png", "fig4_rmse_boxplot.png", "fig5_joint_tracking.png")
 
 
+_STARTED: list[tuple[subprocess.Popen, Path]] = []
+
+
+def _as_from_a_terminal() -> None:
+    # A shell started in the background (nohup, `cmd &` in a script) ignores SIGINT and SIGQUIT,
+    # and its children inherit that; the scripts run here get them as from a terminal.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGQUIT, signal.SIG_DFL)
+
+
 def _start(script: str, args: list[str], tmp_path: Path, name: str) -> tuple[subprocess.Popen, Path, Path]:
     out_log, err_log = tmp_path / f"{name}.out", tmp_path / f"{name}.err"
     # The default lock folder, shared with every other run on this machine.
     env = {k: v for k, v in os.environ.items() if k not in ("ROS_DOMAIN_ID", "G2P_LOCK_DIR")}
+    out = Path(args[args.index("--out") + 1]) if "--out" in args else tmp_path
     proc = subprocess.Popen([str(REPO / "scripts" / script), *args], stdout=open(out_log, "w"),
                             stderr=open(err_log, "w"), stdin=subprocess.DEVNULL, env=env, cwd=tmp_path,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=_as_from_a_terminal)
+    _STARTED.append((proc, out))
     return proc, out_log, err_log
+
+
+@pytest.fixture(autouse=True)
+def _kill_leftovers():
+    """Whatever a test ends with, no script or process it started outlives it."""
+    yield
+    while _STARTED:
+        proc, out = _STARTED.pop()
+        for pgid in [proc.pid, *_started_groups(out)]:
+            try:
+                os.killpg(pgid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            pass
 
 
 def _finish(proc: subprocess.Popen, timeout_s: float = RUN_TIMEOUT_S) -> int:
