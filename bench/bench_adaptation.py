@@ -28,25 +28,6 @@ from pathlib import Path
 import numpy as np
 
 
-def _value(template, text: str):
-    if isinstance(template, bool):
-        return text.lower() in ("1", "true")
-    if isinstance(template, tuple):
-        parts = tuple(float(v) for v in text.split(","))
-        return parts * len(template) if len(parts) == 1 else parts
-    return type(template)(text)
-
-
-def _pairs(obj, text: str, sep: str = ",") -> dict:
-    out = {}
-    for item in filter(None, text.split(sep)):
-        name, eq, value = item.partition("=")
-        if not eq or not hasattr(obj, name):
-            raise SystemExit(f"unknown or malformed setting {item!r}")
-        out[name] = _value(getattr(obj, name), value)
-    return out
-
-
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seed", type=int, default=1)
@@ -64,19 +45,17 @@ def main() -> int:
     p.add_argument("--tolerance", type=float, default=0.1)
     args = p.parse_args()
 
-    from g2p_learner.pipeline import InProcessRig
+    from g2p_learner.pipeline import InProcessRig, setting_changes
     from g2p_learner.session import LearnerConfig
     from quad_sim_driver.plant import PlantConfig
 
     if not args.change:
         raise SystemExit("give the plant change, e.g. --change mass_scale=1.3")
     plant0 = PlantConfig(seed=args.seed)
-    change = {}
-    for c in args.change:
-        change.update(_pairs(plant0, c, sep=";"))
+    change = setting_changes(plant0, [pair for c in args.change for pair in c.split(";") if pair])
     variants = args.variant or ["defaults"]
     base = LearnerConfig(seed=args.seed)
-    settings = {v: ({} if v == "defaults" else _pairs(base, v)) for v in variants}
+    settings = {v: ({} if v == "defaults" else setting_changes(base, v.split(","))) for v in variants}
 
     tmp = None
     if args.start:

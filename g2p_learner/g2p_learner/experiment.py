@@ -27,7 +27,8 @@
   goals were met: back within ``recovery_ratio`` times the pre-change RMSE (the median of the
   last ``baseline_trials`` trials before the change) within ``recovery_within`` refinements
   on the changed plant, and on the original plant afterwards (the median of its trials) no
-  worse than before (within ``forget_tolerance``). It prints one line per goal and exits 0 (met), 5 (missed) or 1.
+  worse than before (within ``forget_tolerance``). It prints one line per goal and exits 0
+  (met), 5 (missed) or 1.
 """
 from __future__ import annotations
 

@@ -150,14 +150,19 @@ def _coerce(template, text: str):
     return type(template)(text)
 
 
-def _apply(obj, pairs: list[str]):
+def setting_changes(obj, pairs: Sequence[str]) -> dict:
+    """``NAME=VALUE`` strings as {name: value}, each value of the type of ``obj``'s field (SystemExit if unknown)."""
     changes = {}
     for pair in pairs:
         name, _, value = pair.partition("=")
         if not hasattr(obj, name):
             raise SystemExit(f"unknown setting {name!r}")
         changes[name] = _coerce(getattr(obj, name), value)
-    return dataclasses.replace(obj, **changes)
+    return changes
+
+
+def _apply(obj, pairs: list[str]):
+    return dataclasses.replace(obj, **setting_changes(obj, pairs))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

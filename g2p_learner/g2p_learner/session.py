@@ -468,10 +468,10 @@ class LearnerSession:
             seg = Segment("trial", number, np.r_[seg.t_s, c.t_s], np.r_[seg.position, np.array(c.q)],
                           np.r_[seg.activation, np.array(c.activation)])
         loss, secs = self.learn_trial(seg, retrain)
+        ctl = phase.controller
         out = TrialOutcome(number, phase.kind, float(log.t_s[0]), float(log.t_s[-1]), [float(v) for v in rmse],
                            float(np.mean(rmse)), len(self.dataset), loss, secs, phase.feedback, len(log),
-                           phase.controller.recoveries if phase.controller is not None else 0,
-                           phase.controller.recovery_s if phase.controller is not None else 0.0)
+                           ctl.recoveries if ctl is not None else 0, ctl.recovery_s if ctl is not None else 0.0)
         self.outcomes.append(out)
         return out
 
