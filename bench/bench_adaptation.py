@@ -43,6 +43,7 @@ def main() -> int:
     p.add_argument("--ratio", type=float, default=1.5)
     p.add_argument("--within", type=int, default=5)
     p.add_argument("--tolerance", type=float, default=0.1)
+    p.add_argument("--verbose", action="store_true", help="print the learner's log lines")
     args = p.parse_args()
 
     from g2p_learner.pipeline import InProcessRig, setting_changes
@@ -78,15 +79,18 @@ def main() -> int:
     print("variant | baseline trials | changed trials | original again | back within "
           f"{args.ratio:g}x after | original again <= baseline + {100 * args.tolerance:g} %")
     for name, over in settings.items():
-        rig = InProcessRig(dataclasses.replace(base, **over), plant_config=plant0, log=quiet)
+        rig = InProcessRig(dataclasses.replace(base, **over), plant_config=plant0,
+                           log=print if args.verbose else quiet)
         rig.session.load_checkpoint(start)
-        deg = lambda outs: [float(np.degrees(o.rmse_mean)) for o in outs]  # noqa: E731
-        pre = deg(rig.refine(args.baseline))
+        outs = {"pre": rig.refine(args.baseline)}
         original = rig.plant.config
         rig.plant.set_config(dataclasses.replace(original, **change))
-        changed = deg(rig.refine(args.changed))
+        outs["changed"] = rig.refine(args.changed)
         rig.plant.set_config(original)
-        post = deg(rig.refine(args.restored))
+        outs["post"] = rig.refine(args.restored)
+        pre, changed, post = ([float(np.degrees(o.rmse_mean)) for o in outs[k]] for k in ("pre", "changed", "post"))
+        # The plant condition each trial's data went to (with contexts on): after each trial.
+        conditions = " ".join("".join(str(o.context) for o in outs[k]) for k in ("pre", "changed", "post"))
         b = statistics.median(pre)
         back = next((k for k, v in enumerate(changed) if v <= args.ratio * b), None)
         met_back = back is not None and back <= args.within
@@ -95,7 +99,7 @@ def main() -> int:
         fmt = lambda vs: " ".join(f"{v:.2f}" for v in vs)  # noqa: E731
         print(f"{name} | {fmt(pre)} (median {b:.2f}) | {fmt(changed)} | {fmt(post)} (median {restored:.2f}) | "
               f"{'never' if back is None else back} ({'met' if met_back else 'MISSED'}) | "
-              f"{'met' if met_orig else 'MISSED'}")
+              f"{'met' if met_orig else 'MISSED'}" + (f" | conditions {conditions}" if over.get("contexts") else ""))
         sys.stdout.flush()
     if tmp is not None:
         tmp.cleanup()

@@ -331,6 +331,14 @@ class Dataset:
             return np.zeros((N_LEGS, 0, N_INPUTS)), np.zeros((N_LEGS, 0, N_OUTPUTS))
         return np.concatenate(xs, axis=1), np.concatenate(ys, axis=1)
 
+    def segment_arrays(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """The training pairs of segment ``i``: X (4, n, 6), Y (4, n, 3)."""
+        return self._X[i], self._Y[i]
+
+    def segment_sizes(self) -> np.ndarray:
+        """Training pairs of each segment, in order."""
+        return np.array([x.shape[1] for x in self._X], dtype=np.int64)
+
     def joint_ends(self) -> np.ndarray | None:
         """(8, 2) smallest and largest angle of each joint seen while babbling (None before any)."""
         babble = [s.position for s in self.segments if s.kind == "babble" and len(s)]

@@ -25,6 +25,7 @@ import numpy as np
 
 from g2p_common.names import N_JOINTS, N_TENDONS
 from g2p_learner.babbling import BabbleConfig, BabbleSchedule
+from g2p_learner.contexts import Assignment, ContextConfig, ContextLibrary
 from g2p_learner.dataset import Dataset, Segment, Smoothing, Weighting
 from g2p_learner.inverse_map import InverseMaps, MapConfig
 from g2p_learner.refinement import FeedbackConfig, TrialController, TrialLog
@@ -34,6 +35,7 @@ MAX_PHASE_S = 3600.0
 """Longest babbling run or trial accepted (s of robot time); longer is taken as a mistake."""
 MAX_TRIALS = 1000
 CHECKPOINT_FILES = ("maps.pt", "dataset.npz", "progress.json")
+CONTEXTS_FILE = "contexts.pt"  # the condition library (older checkpoints have none: one condition)
 
 
 class RequestError(ValueError):
@@ -71,6 +73,15 @@ class LearnerConfig:
     weighting_floor: float = field(default=0.1, metadata={"doc": "recency weight floor", "dynamic": True})
     babble_weight: float = field(default=0.1, metadata={
         "doc": "weight of babbling samples relative to refinement samples", "dynamic": True})
+    contexts: bool = field(default=False, metadata={
+        "doc": "lifelong learning with one set of maps per plant condition (g2p_learner.contexts)", "dynamic": True})
+    context_ratio: float = field(default=5.0, metadata={
+        "doc": "held-out loss over a condition's usual that makes a trial a new condition", "dynamic": True})
+    context_share: float = field(default=0.1, metadata={
+        "doc": "weight of other conditions' data as a share of the current one's", "dynamic": True})
+    max_contexts: int = field(default=4, metadata={"doc": "most plant conditions kept", "dynamic": True})
+    context_memory: int = field(default=3, metadata={
+        "doc": "trials whose held-out loss make a condition's usual loss", "dynamic": True})
     # maps
     hidden: int = field(default=64, metadata={"doc": "hidden neurons per leg map"})
     hidden_activation: str = field(default="tanh", metadata={"doc": "tanh, sigmoid or relu"})
@@ -148,6 +159,10 @@ class LearnerConfig:
     def weighting_config(self) -> Weighting:
         return Weighting(self.weighting, self.weighting_half_life, self.weighting_floor, self.babble_weight)
 
+    def context_config(self) -> ContextConfig:
+        return ContextConfig(self.contexts, self.context_ratio, self.context_share, self.max_contexts,
+                             self.context_memory)
+
     def validate(self) -> None:
         """Raise ValueError with the reason for any setting that cannot work."""
         if not 0 < self.trial_duration <= MAX_PHASE_S:
@@ -167,6 +182,7 @@ class LearnerConfig:
         self.feedback_config().validate()
         self.smoothing().validate()
         self.weighting_config().validate()
+        self.context_config().validate()
 
 
 @dataclass
@@ -186,6 +202,7 @@ class TrialOutcome:
     samples: int
     recoveries: int = 0
     recovery_s: float = 0.0
+    context: int = 0
 
 
 @dataclass
@@ -235,6 +252,8 @@ class LearnerSession:
         self.log = log
         self.dataset = Dataset(config.lag_ticks, config.smoothing(), config.limit_margin)
         self.maps: InverseMaps | None = None
+        self.contexts = ContextLibrary()
+        self.last_assignment: Assignment | None = None
         self.trials_done = 0
         self.outcomes: list[TrialOutcome] = []
         self.babbles_done = 0
@@ -413,6 +432,7 @@ class LearnerSession:
         except ValueError as exc:
             raise RequestError(f"babbling recorded {len(seg)} ticks, too few to train on ({exc}); "
                                f"babble for longer") from exc
+        self.contexts.label()
         self.babbles_done += 1
         X, Y = self.dataset.arrays()
         Xb, _ = self.dataset.arrays(("babble",))
@@ -421,8 +441,8 @@ class LearnerSession:
         self.maps.fit_scaler(Xb, self.dataset.free_mask(Xb))
         # At least min_steps_babble optimiser steps: a short babbling run gives few steps per epoch,
         # and its maps would otherwise stop far from where the data lead them.
-        loss, secs = self.maps.fit(X, Y, self.dataset.weights(self.config.weighting_config()),
-                                   epochs=self.config.epochs_babble, min_steps=self.config.min_steps_babble)
+        loss, secs = self.maps.fit(X, Y, self._weights(), epochs=self.config.epochs_babble,
+                                   min_steps=self.config.min_steps_babble)
         self.log(f"babbling: {len(seg)} ticks, {n_new} pairs, data set {len(self.dataset)}, "
                  f"loss {loss:.5f}, training {secs:.2f} s")
         return BabbleOutcome(n_new, len(self.dataset), loss, secs, float(seg.t_s[0]), float(seg.t_s[-1]))
@@ -443,12 +463,24 @@ class LearnerSession:
         except ValueError as exc:
             raise RequestError(f"trial {seg.index} recorded too few ticks to learn from ({exc})") from exc
         self.trials_done = max(self.trials_done, int(seg.index))
+        Xs, Ys = self.dataset.segment_arrays(-1)
+        self.maps, self.last_assignment = self.contexts.assign(self.maps, Xs, Ys, self.dataset.free_mask(Xs),
+                                                               self.config.context_config())
+        if self.config.contexts:
+            self.log(f"trial {seg.index}: {self.last_assignment.describe()}")
         if not retrain:
             return float("nan"), 0.0
         X, Y = self.dataset.arrays()
         cfg = self.config.maps()
-        return self.maps.fit(X, Y, self.dataset.weights(self.config.weighting_config()),
-                             epochs=cfg.epochs_refine, max_steps=cfg.max_steps_refine)
+        return self.maps.fit(X, Y, self._weights(), epochs=cfg.epochs_refine, max_steps=cfg.max_steps_refine)
+
+    def _weights(self) -> np.ndarray:
+        """Training weights of all pairs: the data set's weighting, times the condition library's."""
+        w = self.dataset.weights(self.config.weighting_config())
+        if self.contexts.count > 1:
+            w = w * self.contexts.segment_factors(self.dataset.segment_sizes(), w, self.config.context_share)
+            w = w * w.shape[1] / np.maximum(w.sum(axis=1, keepdims=True), 1e-12)
+        return w
 
     def finish_trial(self, phase: _Phase, retrain: bool = True) -> TrialOutcome:
         """Score a finished trial, append its data and retrain (warm-started).
@@ -471,7 +503,8 @@ class LearnerSession:
         ctl = phase.controller
         out = TrialOutcome(number, phase.kind, float(log.t_s[0]), float(log.t_s[-1]), [float(v) for v in rmse],
                            float(np.mean(rmse)), len(self.dataset), loss, secs, phase.feedback, len(log),
-                           ctl.recoveries if ctl is not None else 0, ctl.recovery_s if ctl is not None else 0.0)
+                           ctl.recoveries if ctl is not None else 0, ctl.recovery_s if ctl is not None else 0.0,
+                           self.contexts.current)
         self.outcomes.append(out)
         return out
 
@@ -497,6 +530,8 @@ class LearnerSession:
         self.dataset.save(tmp / "dataset.npz")
         if self.maps is not None:
             self.maps.save(tmp / "maps.pt")
+        if self.contexts.count > 1:
+            self.contexts.save(tmp / CONTEXTS_FILE)
         progress = {"trials_done": self.trials_done, "babbles_done": self.babbles_done,
                     "outcomes": [asdict(o) for o in self.outcomes], "config": asdict(self.config)}
         (tmp / "progress.json").write_text(json.dumps(progress, indent=1))
@@ -526,6 +561,7 @@ class LearnerSession:
             dataset = Dataset.load(folder / "dataset.npz")
             maps = InverseMaps.load(folder / "maps.pt") if (folder / "maps.pt").is_file() else None
             outcomes = [TrialOutcome(**o) for o in progress["outcomes"]]
+            contexts = ContextLibrary.load(folder / CONTEXTS_FILE, len(dataset.segments))
             trials_done, babbles_done = int(progress["trials_done"]), int(progress["babbles_done"])
         except (KeyError, TypeError, json.JSONDecodeError) as exc:
             raise ValueError(f"checkpoint {folder} is unreadable ({exc}); remove it or point checkpoint_dir "
@@ -535,7 +571,7 @@ class LearnerSession:
             maps.set_config(self.config.maps())
         if dataset.lag_ticks != self.config.lag_ticks or dataset.smoothing != self.config.smoothing():
             dataset.set_pairing(self.config.lag_ticks, self.config.smoothing())
-        self.dataset, self.maps, self.outcomes = dataset, maps, outcomes
+        self.dataset, self.maps, self.outcomes, self.contexts = dataset, maps, outcomes, contexts
         self.trials_done, self.babbles_done = trials_done, babbles_done
         self.log(f"resumed from {folder}: {babbles_done} babbling run(s), {trials_done} trial(s), "
                  f"{len(dataset)} pairs")

@@ -1,0 +1,128 @@
+"""The condition library: which maps a trial belongs to, new conditions, return, weights, save/load."""
+import numpy as np
+import pytest
+
+from g2p_learner.contexts import ContextConfig, ContextLibrary
+from g2p_learner.dataset import N_INPUTS, N_LEGS, N_OUTPUTS
+from g2p_learner.inverse_map import InverseMaps, MapConfig
+
+ON = ContextConfig(enabled=True, ratio=3.0, share=0.1, max_contexts=3, memory=3)
+
+
+def _plant(X: np.ndarray, gain: float) -> np.ndarray:
+    """A smooth stand-in for a leg's inverse: activations from kinematics, scaled by ``gain``."""
+    base = 0.5 + 0.15 * np.tanh(X[..., :3] + 0.5 * X[..., 3:])
+    return np.clip(0.5 + gain * (base - 0.5) + 0.1 * (gain - 1.0), 0.0, 1.0)
+
+
+def _trial(seed: int, n: int = 600):
+    X = np.random.default_rng(seed).normal(size=(N_LEGS, n, N_INPUTS))
+    return X, np.ones((N_LEGS, n), dtype=bool)
+
+
+def _trained_maps(gain: float = 1.0) -> InverseMaps:
+    X, _ = _trial(100, 3000)
+    maps = InverseMaps(MapConfig(hidden=16, epochs_babble=40, learning_rate=1e-2), seed=0)
+    maps.fit_scaler(X)
+    maps.fit(X, _plant(X, gain))
+    return maps
+
+
+def _assign(lib, maps, seed, gain, config=ON):
+    X, mask = _trial(seed)
+    return lib.assign(maps, X, _plant(X, gain), mask, config)
+
+
+def test_disabled_library_labels_everything_with_one_condition():
+    lib, maps = ContextLibrary(), _trained_maps()
+    lib.label()
+    for seed, gain in ((1, 1.0), (2, 3.0), (3, 1.0)):
+        out, a = _assign(lib, maps, seed, gain, ContextConfig())
+        assert out is maps and a.context == 0 and not a.new
+    assert lib.labels == [0, 0, 0, 0] and lib.count == 1
+
+
+def test_changed_plant_starts_a_condition_and_the_old_one_comes_back_untouched():
+    lib, maps = ContextLibrary(), _trained_maps()
+    lib.label()  # the babbling
+    for seed in (1, 2, 3):
+        maps, a = _assign(lib, maps, seed, 1.0)
+        assert a.context == 0 and not a.new and a.ratio < ON.ratio or np.isnan(a.ratio)
+    X, _ = _trial(50)
+    before = maps.predict_batch(X)
+    maps, a = _assign(lib, maps, 4, 2.0)  # a much stronger plant: the maps predict it badly
+    assert a.new and a.context == 1 and a.ratio > ON.ratio
+    assert lib.count == 2 and list(lib.stored) == [0]
+    np.testing.assert_array_equal(maps.predict_batch(X), before)  # warm-started from the maps in use
+    # The new condition learns its plant; its maps drift away from the stored ones.
+    Xn, _ = _trial(200, 3000)
+    maps.fit(Xn, _plant(Xn, 2.0), epochs=20)
+    maps, a = _assign(lib, maps, 5, 2.0)
+    assert a.context == 1 and not a.new and not a.switched
+    # The old plant again: its stored maps predict it best, and they are the maps from before.
+    maps, a = _assign(lib, maps, 6, 1.0)
+    assert a.context == 0 and a.switched and not a.new
+    np.testing.assert_array_equal(maps.predict_batch(X), before)
+    assert lib.labels == [0, 0, 0, 0, 1, 1, 0]
+    assert list(lib.stored) == [1]
+
+
+def test_a_full_library_puts_a_new_plant_with_the_best_condition():
+    lib, maps = ContextLibrary(), _trained_maps()
+    cfg = ContextConfig(enabled=True, ratio=3.0, max_contexts=1)
+    for seed in (1, 2):
+        maps, _ = _assign(lib, maps, seed, 1.0, cfg)
+    maps, a = _assign(lib, maps, 3, 2.0, cfg)
+    assert a.context == 0 and not a.new and a.ratio > 3.0 and lib.count == 1
+
+
+def test_other_conditions_get_their_share_of_the_weight():
+    lib = ContextLibrary()
+    lib.labels, lib.current, lib.losses = [0, 0, 1], 1, {0: [], 1: []}
+    sizes = np.array([100, 50, 20])
+    base = np.ones((N_LEGS, 170))
+    base[:, :100] = 0.1  # babbling at a tenth
+    f = lib.segment_factors(sizes, base, share=0.1)
+    w = base * f
+    own, other = w[:, 150:].sum(axis=1), w[:, :150].sum(axis=1)
+    np.testing.assert_allclose(other, 0.1 * own)
+    np.testing.assert_array_equal(f[:, 150:], 1.0)
+    # Other conditions are never weighed up, only down.
+    lib.current = 0
+    np.testing.assert_array_equal(lib.segment_factors(sizes, base, share=1.0), 1.0)
+    with pytest.raises(ValueError, match="labels"):
+        lib.segment_factors(np.array([100, 70]), base, share=0.1)
+
+
+def test_library_saves_and_loads(tmp_path):
+    lib, maps = ContextLibrary(), _trained_maps()
+    lib.label()
+    for seed, gain in ((1, 1.0), (2, 1.0), (3, 1.0), (4, 2.0)):
+        maps, _ = _assign(lib, maps, seed, gain)
+    lib.save(tmp_path / "contexts.pt")
+    back = ContextLibrary.load(tmp_path / "contexts.pt", len(lib.labels))
+    assert back.labels == lib.labels and back.current == lib.current == 1 and back.losses == lib.losses
+    X, _ = _trial(7)
+    np.testing.assert_array_equal(InverseMaps.from_state(back.stored[0]).predict_batch(X),
+                                  InverseMaps.from_state(lib.stored[0]).predict_batch(X))
+    with pytest.raises(ValueError, match="segments"):
+        ContextLibrary.load(tmp_path / "contexts.pt", 3)
+    (tmp_path / "bad.pt").write_bytes(b"not a library")
+    with pytest.raises(ValueError, match="condition library"):
+        ContextLibrary.load(tmp_path / "bad.pt", 5)
+    fresh = ContextLibrary.load(tmp_path / "missing.pt", 4)  # an older checkpoint: one condition
+    assert fresh.labels == [0, 0, 0, 0] and fresh.count == 1
+
+
+@pytest.mark.parametrize("changes, match", [
+    ({"ratio": 1.0}, "ratio"), ({"share": 0.0}, "share"), ({"max_contexts": 0}, "max_contexts"),
+    ({"memory": 0}, "memory"), ({"ratio": float("nan")}, "ratio"),
+])
+def test_bad_library_settings_refused(changes, match):
+    with pytest.raises(ValueError, match=match):
+        ContextConfig(**changes).validate()
+
+
+def test_shapes_of_the_stand_in():
+    X, _ = _trial(0, 10)
+    assert _plant(X, 1.0).shape == (N_LEGS, 10, N_OUTPUTS)
