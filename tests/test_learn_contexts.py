@@ -47,7 +47,7 @@ def test_changed_plant_starts_a_condition_and_the_old_one_comes_back_untouched()
     lib.label()  # the babbling
     for seed in (1, 2, 3):
         maps, a = _assign(lib, maps, seed, 1.0)
-        assert a.context == 0 and not a.new and a.ratio < ON.ratio or np.isnan(a.ratio)
+        assert a.context == 0 and not (a.new or a.probe) and not a.ratio > ON.ratio
     X, _ = _trial(50)
     before = maps.predict_batch(X)
     maps, a = _assign(lib, maps, 4, 2.0)  # a much stronger plant: the maps predict it badly
@@ -57,23 +57,55 @@ def test_changed_plant_starts_a_condition_and_the_old_one_comes_back_untouched()
     # The new condition learns its plant; its maps drift away from the stored ones.
     Xn, _ = _trial(200, 3000)
     maps.fit(Xn, _plant(Xn, 2.0), epochs=20)
-    maps, a = _assign(lib, maps, 5, 2.0)
-    assert a.context == 1 and not a.new and not a.switched
-    # The old plant again: its stored maps predict it best, and they are the maps from before.
-    maps, a = _assign(lib, maps, 6, 1.0)
-    assert a.context == 0 and a.switched and not a.new
+    for seed in (5, 6):
+        maps, a = _assign(lib, maps, seed, 2.0)
+        assert a.context == 1 and not (a.new or a.probe)
+    # The old plant again: the stored maps run the next trial, as they were ...
+    maps, a = _assign(lib, maps, 7, 1.0)
+    assert a.probe and a.context == 0 and a.ratio > ON.ratio
     np.testing.assert_array_equal(maps.predict_batch(X), before)
-    assert lib.labels == [0, 0, 0, 0, 1, 1, 0]
+    # ... and they predict it as well as their own trials: recognised.
+    maps, a = _assign(lib, maps, 8, 1.0)
+    assert a.recognised and a.context == 0 and not a.new
+    assert lib.labels == [0, 0, 0, 0, 1, 1, 1, 0, 0]
     assert list(lib.stored) == [1]
 
 
-def test_a_full_library_puts_a_new_plant_with_the_best_condition():
+def test_a_change_that_fits_no_stored_condition_starts_one_from_the_maps_before_it():
+    lib, maps = ContextLibrary(), _trained_maps()
+    for seed in (1, 2, 3):
+        maps, _ = _assign(lib, maps, seed, 1.0)
+    maps, a = _assign(lib, maps, 4, 2.0)
+    assert a.new and a.context == 1
+    Xn, _ = _trial(200, 3000)
+    maps.fit(Xn, _plant(Xn, 2.0), epochs=20)
+    for seed in (5, 6):
+        maps, _ = _assign(lib, maps, seed, 2.0)
+    X, _ = _trial(50)
+    cond1 = maps.predict_batch(X)
+    cond0 = InverseMaps.from_state(lib.stored[0]).predict_batch(X)
+    maps, a = _assign(lib, maps, 7, -1.0)  # a third plant: condition 0 is tried ...
+    assert a.probe and a.context == 0
+    maps.fit(*_trial_pairs(9, -1.0), epochs=2)  # (the session trains the tried maps on the trial)
+    maps, a = _assign(lib, maps, 8, -1.0)  # ... and fails: new condition 2, from condition 1's maps
+    assert a.new and a.context == 2 and lib.current == 2
+    np.testing.assert_array_equal(maps.predict_batch(X), cond1)
+    np.testing.assert_array_equal(InverseMaps.from_state(lib.stored[0]).predict_batch(X), cond0)  # put back
+    assert lib.labels == [0, 0, 0, 1, 1, 1, 2, 2] and sorted(lib.stored) == [0, 1]
+
+
+def _trial_pairs(seed, gain):
+    X, _ = _trial(seed)
+    return X, _plant(X, gain)
+
+
+def test_a_full_library_goes_on_with_the_condition_in_use():
     lib, maps = ContextLibrary(), _trained_maps()
     cfg = ContextConfig(enabled=True, ratio=3.0, max_contexts=1)
     for seed in (1, 2):
         maps, _ = _assign(lib, maps, seed, 1.0, cfg)
-    maps, a = _assign(lib, maps, 3, 2.0, cfg)
-    assert a.context == 0 and not a.new and a.ratio > 3.0 and lib.count == 1
+    kept, a = _assign(lib, maps, 3, 2.0, cfg)
+    assert kept is maps and a.context == 0 and not (a.new or a.probe) and a.ratio > 3.0 and lib.count == 1
 
 
 def test_other_conditions_get_their_share_of_the_weight():
@@ -126,3 +158,33 @@ def test_bad_library_settings_refused(changes, match):
 def test_shapes_of_the_stand_in():
     X, _ = _trial(0, 10)
     assert _plant(X, 1.0).shape == (N_LEGS, 10, N_OUTPUTS)
+
+
+def test_session_keeps_the_library_in_its_checkpoint(tmp_path):
+    """Over the in-process rig (MuJoCo plant, tension PI): conditions survive a checkpoint."""
+    import dataclasses
+
+    from g2p_learner.pipeline import InProcessRig
+    from g2p_learner.session import LearnerConfig, LearnerSession
+    from quad_sim_driver.plant import PlantConfig
+
+    cfg = LearnerConfig(epochs_babble=3, epochs_refine=1, hidden=16, seed=3, contexts=True, context_ratio=1.5,
+                        context_memory=1, max_contexts=3, checkpoint_dir=str(tmp_path / "ckpt"))
+    rig = InProcessRig(cfg, plant_config=PlantConfig(seed=3), rest_s=0.2, log=lambda s: None)
+    rig.babble(4.0, seed=1)
+    rig.refine(2, 2.0)
+    rig.plant.set_config(dataclasses.replace(rig.plant.config, mass_scale=2.0))
+    out = rig.refine(2, 2.0)
+    lib = rig.session.contexts
+    assert lib.count >= 2 and lib.current == out[-1].context
+    assert len(lib.labels) == len(rig.session.dataset.segments) == 5 and lib.labels[0] == 0
+    rig.session.save_checkpoint()
+    back = LearnerSession(dataclasses.replace(cfg, resume=True), log=lambda s: None)
+    back.load_checkpoint()
+    assert back.contexts.labels == lib.labels and back.contexts.current == lib.current
+    assert back.contexts.losses == lib.losses and sorted(back.contexts.stored) == sorted(lib.stored)
+    X, _ = rig.session.dataset.arrays()
+    for k in lib.stored:
+        np.testing.assert_array_equal(InverseMaps.from_state(back.contexts.stored[k]).predict_batch(X),
+                                      InverseMaps.from_state(lib.stored[k]).predict_batch(X))
+    np.testing.assert_array_equal(back._weights(), rig.session._weights())

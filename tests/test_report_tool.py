@@ -186,7 +186,7 @@ def write_run(folder: Path, offsets_rad: list[np.ndarray], trial_s: float = 4.0,
         res = TrialResult(trial=i + 1, kind="trot", rmse=[float(v) * reported_scale for v in np.abs(off)],
                           rmse_mean=float(np.mean(np.abs(off))) * reported_scale, dataset_size=1000 * (i + 1),
                           train_loss=0.01, train_seconds=0.5, feedback=True, recoveries=i % 3,
-                          recovery_seconds=0.75 * (i % 3))
+                          recovery_seconds=0.75 * (i % 3), context=i // 2)
         res.start = _stamp(start)
         res.end = _stamp(t_ns - DT_NS)
         res.header.stamp = _stamp(t_ns)
@@ -230,7 +230,11 @@ def test_recomputed_rmse_is_the_last_half_error(tmp_path):
     assert [float(r["recovery_s"]) for r in rows] == [0.0, 0.75, 1.5, 0.0]
     text = rep.files["summary_txt"].read_text()
     assert "stuck: stuck-leg recoveries in the trial" in text
-    assert [line.split()[-1] for line in text.splitlines() if line[:5].strip().isdigit()] == ["0", "1", "2", "0"]
+    table = [line.split() for line in text.splitlines() if line[:5].strip().isdigit()]
+    assert [cols[-2] for cols in table] == ["0", "1", "2", "0"]
+    # The learner's plant condition of each trial (its library of maps), in the summary and the table.
+    assert [int(r["context"]) for r in rows] == [0, 0, 1, 1]
+    assert [cols[-1] for cols in table] == ["0", "0", "1", "1"] and "maps: the plant condition" in text
     assert "trial 1 runs the maps trained on babbling alone" in text.lower()
     assert "Babbling: 2.0 s" in text
     assert not rep.adaptation

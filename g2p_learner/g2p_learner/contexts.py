@@ -6,13 +6,14 @@ path, and the map settles at an average of the two plants, weighted by how much 
 has: it adapts slowly, and when the old body comes back it has partly forgotten it.
 
 With a library (in the spirit of MOSAIC, Haruno, Wolpert and Kawato 2001), the learner keeps
-one set of maps per *condition* of the plant and decides after each trial which condition the
-trial came from, by how well each condition's maps predict what was recorded: the held-out
-loss (per leg, the median squared error of the maps on the trial's pairs, before training on
-them). The trial goes to the condition whose maps predict it best; a stored condition that
-wins is taken back as it was. If the current condition wins but predicts the trial much worse
-than its own recent trials (``ratio`` times their usual loss, on any leg), the plant has
-changed into something new: a new condition starts, warm-started from the maps in use.
+one set of maps per *condition* of the plant. After each trial it asks whether the maps that
+ran the trial still predict what was recorded as well as they predicted their own recent
+trials: the held-out loss (per leg, the median squared error of the maps on the trial's pairs,
+before training on them), against their usual loss. More than ``ratio`` times the usual on any
+leg means the plant changed. Then, if other conditions are stored, the one that predicts the
+trial best runs the next trial on trial: if that trial is as well predicted as its own were,
+that body is back and its maps go on from where they were; if not, or with nothing stored, the
+change is new and a new condition starts, warm-started from the maps that ran before it.
 Training then weighs the current condition's data fully and everything else (the babbling,
 other conditions' trials) at ``share`` of that in total, so the maps follow the current body
 within a few trials, and another condition's maps are kept as they were, ready when that
@@ -23,9 +24,10 @@ what to do after each trial (:meth:`ContextLibrary.assign`).
 """
 from __future__ import annotations
 
+import copy
 import os
 import pickle
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -40,12 +42,13 @@ class ContextConfig:
 
     Attributes:
         enabled: keep a library; off, every trial goes to one condition (the plain append).
-        ratio: a trial that the current condition's maps predict better than any stored
-            condition's, but with a held-out loss more than this times their usual loss (median
-            of its last ``memory`` trials) on any leg, starts a new condition.
+        ratio: a trial whose held-out loss under the maps that ran it is more than this times
+            their usual loss (median of their condition's last ``memory`` trials) on any leg
+            says the plant changed.
         share: total weight of the data of other conditions (babbling of other conditions
             included), as a share of the current condition's, in training.
-        max_contexts: most conditions kept; when full, a trial goes to the best one.
+        max_contexts: most conditions kept; when full, a change that fits no stored condition
+            goes on with the condition that ran before it.
         memory: trials of a condition whose held-out losses make its usual loss.
     """
 
@@ -71,15 +74,20 @@ class Assignment:
     """What :meth:`ContextLibrary.assign` decided for one trial."""
 
     context: int
-    new: bool
-    switched: bool
-    losses: dict[int, np.ndarray] = field(default_factory=dict)  # per condition, per leg held-out loss
-    ratio: float = float("nan")  # worst leg's held-out loss over the chosen condition's usual loss
+    new: bool = False  # the trial started a new condition
+    probe: bool = False  # the plant changed; the next trial tries this stored condition
+    recognised: bool = False  # a tried stored condition ran the trial as well as its own: it is back
+    ratio: float = float("nan")  # worst leg's held-out loss over the usual loss of the maps that ran it
 
     def describe(self) -> str:
-        what = "new plant condition" if self.new else ("back to condition" if self.switched else "condition")
-        ratio = "" if not np.isfinite(self.ratio) else f", held-out loss {self.ratio:.1f}x its usual"
-        return f"{what} {self.context}{ratio}"
+        ratio = "" if not np.isfinite(self.ratio) else f" (held-out loss {self.ratio:.1f}x the usual)"
+        if self.new:
+            return f"plant changed{ratio}: new condition {self.context}"
+        if self.probe:
+            return f"plant changed{ratio}: next trial tries stored condition {self.context}"
+        if self.recognised:
+            return f"condition {self.context} recognised{ratio}"
+        return f"condition {self.context}{ratio}"
 
 
 class ContextLibrary:
@@ -90,6 +98,9 @@ class ContextLibrary:
         self.labels: list[int] = []  # condition of each data set segment, in order
         self.stored: dict[int, dict] = {}  # maps state of every condition but the current one
         self.losses: dict[int, list[list[float]]] = {0: []}  # per condition: per-leg held-out losses
+        # While a stored condition is tried after a change: the condition that ran before, the
+        # tried one's maps as they were, and the segments that went to it on trial.
+        self.probe: dict | None = None
 
     @property
     def count(self) -> int:
@@ -105,44 +116,66 @@ class ContextLibrary:
 
     def assign(self, maps: InverseMaps, X: np.ndarray, Y: np.ndarray, mask: np.ndarray,
                config: ContextConfig) -> tuple[InverseMaps, Assignment]:
-        """Decide the condition of a trial just appended (pairs X (4, n, 6), Y (4, n, 3)).
+        """Decide the condition of a trial just appended (pairs X (4, n, 6), Y (4, n, 3)), run by ``maps``.
+
+        The trial's held-out loss under the maps that ran it, against their usual loss, says
+        whether the plant changed. After a change, a stored condition (the one that predicts
+        the trial best) runs the next trial; if that trial is then as well predicted as its own
+        trials were, the plant is back to that condition and it goes on; if not, the change is
+        new: a new condition starts from the maps that ran before the change, and the tried
+        condition is put back as it was. Only the maps that ran a trial judge it: what
+        activations a trial recorded depends on the maps that chose them (three tendons, two
+        joints: the co-contraction is theirs), so other maps predict it worse on any plant.
 
         Returns:
             (the maps to train and run from now on, the decision). The maps are ``maps``
-            itself unless the trial belongs to a stored condition.
+            itself unless the condition changes.
         """
-        if not config.enabled:
-            self.labels.append(self.current)
-            return maps, Assignment(self.current, False, False)
-        w = mask.copy()
-        w[~mask.any(axis=1)] = True
-        losses = {self.current: _per_leg_loss(maps, X, Y, w)}
-        for k, state in self.stored.items():
-            losses[k] = _per_leg_loss(InverseMaps.from_state(state), X, Y, w)
-        best = min(losses, key=lambda k: float(losses[k].sum()))
-        usual = self.usual(best, config.memory)
-        ratio = float(np.max(losses[best] / np.maximum(usual, 1e-12))) if usual is not None else float("nan")
-        # A stored condition that predicts the trial better than the current one is taken back
-        # as it is; only a trial that the current condition predicts best, and still badly, is new.
-        new = best == self.current and usual is not None and ratio > config.ratio and self.count < config.max_contexts
-        if new:
-            target = max(self.losses) + 1
-            self.stored[self.current] = maps.state()
-            self.losses[target] = []
-            self.current = target
-            out = InverseMaps.from_state(maps.state())
-        elif best != self.current:
-            self.stored[self.current] = maps.state()
-            out = InverseMaps.from_state(self.stored.pop(best))
-            self.current = best
-        else:
-            out = maps
-        if not new:
-            # A new condition's first loss is that of the maps it was copied from; its usual
-            # loss starts with its second trial.
-            self.losses[self.current].append([float(v) for v in losses[self.current]])
+        seg = len(self.labels)
         self.labels.append(self.current)
-        return out, Assignment(self.current, new, not new and out is not maps, losses, ratio)
+        if not config.enabled:
+            return maps, Assignment(self.current)
+        mask = mask.copy()
+        mask[~mask.any(axis=1)] = True
+        loss = _per_leg_loss(maps, X, Y, mask)
+        usual = self.usual(self.current, config.memory)
+        ratio = float(np.max(loss / np.maximum(usual, 1e-12))) if usual is not None else float("nan")
+        changed = usual is not None and ratio > config.ratio
+        probe, self.probe = self.probe, None
+        if not changed:
+            self.losses[self.current].append([float(v) for v in loss])
+            return maps, Assignment(self.current, recognised=probe is not None, ratio=ratio)
+        if probe is not None:
+            # The tried condition did not fit either: put it back as it was; the trials since the
+            # change start a new condition from the maps that ran before it.
+            self.stored[self.current] = probe["backup"]
+            pending = [*probe["pending"], seg]
+            if self.count < config.max_contexts:
+                target = max(self.losses) + 1
+                self.losses[target] = []
+                out = InverseMaps.from_state(_snapshot_state(self.stored[probe["from"]]))
+            else:
+                target = probe["from"]
+                out = InverseMaps.from_state(self.stored.pop(target))
+            for i in pending:
+                self.labels[i] = target
+            self.current = target
+            return out, Assignment(target, new=target != probe["from"], ratio=ratio)
+        if self.stored:
+            best = min(self.stored, key=lambda k: float(_per_leg_loss(InverseMaps.from_state(self.stored[k]),
+                                                                      X, Y, mask).sum()))
+            self.probe = {"from": self.current, "backup": _snapshot_state(self.stored[best]), "pending": [seg]}
+            self.stored[self.current] = _snapshot(maps)
+            out = InverseMaps.from_state(self.stored.pop(best))
+            self.current = self.labels[seg] = best
+            return out, Assignment(best, probe=True, ratio=ratio)
+        if self.count >= config.max_contexts:
+            return maps, Assignment(self.current, ratio=ratio)
+        target = max(self.losses) + 1
+        self.losses[target] = []
+        self.stored[self.current] = _snapshot(maps)
+        self.current = self.labels[seg] = target
+        return InverseMaps.from_state(_snapshot(maps)), Assignment(target, new=True, ratio=ratio)
 
     def segment_factors(self, sizes: np.ndarray, base: np.ndarray, share: float) -> np.ndarray:
         """Per-leg sample factors (4, n) that give the other conditions ``share`` of the weight.
@@ -164,7 +197,7 @@ class ContextLibrary:
         path = Path(path)
         tmp = path.with_name(path.name + ".tmp")
         torch.save({"current": self.current, "labels": list(self.labels), "stored": self.stored,
-                    "losses": {int(k): v for k, v in self.losses.items()}}, tmp)
+                    "losses": {int(k): v for k, v in self.losses.items()}, "probe": self.probe}, tmp)
         os.replace(tmp, path)
 
     @classmethod
@@ -185,11 +218,21 @@ class ContextLibrary:
             lib.labels = [int(v) for v in state["labels"]]
             lib.stored = {int(k): v for k, v in state["stored"].items()}
             lib.losses = {int(k): [list(map(float, x)) for x in v] for k, v in state["losses"].items()}
+            lib.probe = state.get("probe")
         except (KeyError, TypeError, ValueError, RuntimeError, EOFError, pickle.UnpicklingError) as exc:
             raise ValueError(f"{path} does not hold a condition library ({exc})") from exc
         if len(lib.labels) != n_segments:
             raise ValueError(f"{path} labels {len(lib.labels)} segments, the data set has {n_segments}")
         return lib
+
+
+def _snapshot(maps: InverseMaps) -> dict:
+    """The maps' state, sharing no tensor with them (the optimiser's state_dict shares its moments)."""
+    return copy.deepcopy(maps.state())
+
+
+def _snapshot_state(state: dict) -> dict:
+    return copy.deepcopy(state)
 
 
 def _per_leg_loss(maps: InverseMaps, X: np.ndarray, Y: np.ndarray, mask: np.ndarray) -> np.ndarray:

@@ -301,7 +301,8 @@ class LearnerNode(Node):
                 f"trial {k + 1}/{n} (#{out.trial}, {kind}, feedback {'on' if out.feedback else 'off'}): "
                 f"RMSE {np.degrees(out.rmse_mean):.3f} deg (worst joint {np.degrees(max(out.rmse)):.3f}), "
                 f"data {out.dataset_size}, training {out.train_seconds:.2f} s, loss {out.train_loss:.5f}"
-                + (f", stuck-leg recoveries {out.recoveries} ({out.recovery_s:.1f} s)" if out.recoveries else ""))
+                + (f", stuck-leg recoveries {out.recoveries} ({out.recovery_s:.1f} s)" if out.recoveries else "")
+                + (f", plant condition {out.context}" if self.session.config.contexts else ""))
         response.success = True
         response.message = (f"{n} trial(s); RMSE of the last {np.degrees(response.rmse_mean[-1]):.3f} deg; "
                             f"{self.session.trials_done} trial(s) so far")
@@ -352,6 +353,7 @@ def _result_msg(out: TrialOutcome) -> TrialResult:
     msg.feedback = out.feedback
     msg.recoveries = out.recoveries
     msg.recovery_seconds = float(out.recovery_s)
+    msg.context = int(out.context)
     return msg
 
 

@@ -108,6 +108,8 @@ class TrialRecord:
     recoveries: int = 0
     """Stuck-leg recoveries in the trial (0 in bags recorded before the field existed)."""
     recovery_s: float = 0.0
+    context: int = 0
+    """Plant condition of the learner's library the trial went to (0 without it)."""
 
 
 @dataclass(frozen=True)
@@ -292,7 +294,8 @@ def read_run(path: Path) -> Run:
                 rmse_rad=rmse, rmse_mean_rad=float(msg.rmse_mean), dataset_size=int(msg.dataset_size),
                 train_loss=float(msg.train_loss), train_seconds=float(msg.train_seconds),
                 feedback=bool(getattr(msg, "feedback", False)), order=len(trials),
-                recoveries=int(getattr(msg, "recoveries", 0)), recovery_s=float(getattr(msg, "recovery_seconds", 0.0))))
+                recoveries=int(getattr(msg, "recoveries", 0)), recovery_s=float(getattr(msg, "recovery_seconds", 0.0)),
+                context=int(getattr(msg, "context", 0))))
         elif topic == TOPIC_PARAMETER_EVENTS:
             for group, declared in ((msg.new_parameters, True), (msg.changed_parameters, False)):
                 values = {p.name: _parameter_value(p.value) for p in group if p.name in PLANT_PARAMETERS}
@@ -507,6 +510,7 @@ def summary_rows(trials: Sequence[TrialEval], phases: Sequence[PlantPhase]) -> l
         row["train_s"] = f"{r.train_seconds:.3f}"
         row["recoveries"] = r.recoveries
         row["recovery_s"] = f"{r.recovery_s:.2f}"
+        row["context"] = r.context
         rows.append(row)
     return rows
 
@@ -524,6 +528,9 @@ def format_table(trials: Sequence[TrialEval], phases: Sequence[PlantPhase], run:
     lines.append("Trial 1 runs the maps trained on babbling alone; trial k+1 the maps after k refinements.")
     head = f"{'trial':>5}  {'after':<16}" + (f"{'plant':<15}" if with_plant else "")
     head += "".join(f"{s:>8}" for s in short) + f"{'mean':>8}{'learner':>9}{'stuck':>7}"
+    with_contexts = any(ev.record.context for ev in trials)
+    if with_contexts:
+        head += f"{'maps':>6}"
     lines.append(head)
     lines.append("-" * len(head))
     for ev in trials:
@@ -533,10 +540,15 @@ def format_table(trials: Sequence[TrialEval], phases: Sequence[PlantPhase], run:
             line += f"{phases[ev.phase].label:<15}"
         line += "".join(f"{v:8.2f}" for v in ev.rmse_deg)
         line += f"{float(np.mean(ev.rmse_deg)):8.2f}{r.rmse_mean_rad * RAD2DEG:9.2f}{r.recoveries:7d}"
+        if with_contexts:
+            line += f"{r.context:6d}"
         lines.append(line)
     if any(ev.record.recoveries for ev in trials):
         lines.append("stuck: stuck-leg recoveries in the trial (a leg far from its path babbled free, then "
                      "blended back in).")
+    if with_contexts:
+        lines.append("maps: the plant condition of the learner's library that the trial's data went to "
+                     "(its maps run the next trial).")
     if with_plant:
         lines.append("")
         for ph in phases:

@@ -21,3 +21,6 @@ bool feedback
 # free, then blends back into the task) and the robot time legs spent babbling in them (s).
 uint32 recoveries
 float64 recovery_seconds
+# With the learner's condition library (parameter contexts): the plant condition whose maps
+# this trial's data went to and that run the next trial (0 without the library).
+uint32 context
