@@ -28,9 +28,9 @@ def _trained_maps(gain: float = 1.0) -> InverseMaps:
     return maps
 
 
-def _assign(lib, maps, seed, gain, config=ON):
+def _assign(lib, maps, seed, gain, config=ON, rmse=float("nan")):
     X, mask = _trial(seed)
-    return lib.assign(maps, X, _plant(X, gain), mask, config)
+    return lib.assign(maps, X, _plant(X, gain), mask, config, rmse)
 
 
 def test_disabled_library_labels_everything_with_one_condition():
@@ -71,27 +71,47 @@ def test_changed_plant_starts_a_condition_and_the_old_one_comes_back_untouched()
     assert list(lib.stored) == [1]
 
 
-def test_a_change_that_fits_no_stored_condition_starts_one_from_the_maps_before_it():
+@pytest.mark.parametrize("tried_better", [False, True])
+def test_a_change_that_fits_no_stored_condition_starts_a_new_one(tried_better):
     lib, maps = ContextLibrary(), _trained_maps()
     for seed in (1, 2, 3):
-        maps, _ = _assign(lib, maps, seed, 1.0)
-    maps, a = _assign(lib, maps, 4, 2.0)
+        maps, _ = _assign(lib, maps, seed, 1.0, rmse=0.01)
+    maps, a = _assign(lib, maps, 4, 2.0, rmse=0.05)
     assert a.new and a.context == 1
     Xn, _ = _trial(200, 3000)
     maps.fit(Xn, _plant(Xn, 2.0), epochs=20)
     for seed in (5, 6):
-        maps, _ = _assign(lib, maps, seed, 2.0)
+        maps, _ = _assign(lib, maps, seed, 2.0, rmse=0.01)
     X, _ = _trial(50)
     cond1 = maps.predict_batch(X)
     cond0 = InverseMaps.from_state(lib.stored[0]).predict_batch(X)
-    maps, a = _assign(lib, maps, 7, -1.0)  # a third plant: condition 0 is tried ...
+    maps, a = _assign(lib, maps, 7, -1.0, rmse=0.05)  # a third plant: condition 0 is tried ...
     assert a.probe and a.context == 0
     maps.fit(*_trial_pairs(9, -1.0), epochs=2)  # (the session trains the tried maps on the trial)
-    maps, a = _assign(lib, maps, 8, -1.0)  # ... and fails: new condition 2, from condition 1's maps
+    tried = maps.predict_batch(X)
+    # ... and fails. The new condition 2 starts from the maps that ran their trial better.
+    maps, a = _assign(lib, maps, 8, -1.0, rmse=0.04 if tried_better else 0.06)
     assert a.new and a.context == 2 and lib.current == 2
-    np.testing.assert_array_equal(maps.predict_batch(X), cond1)
+    np.testing.assert_array_equal(maps.predict_batch(X), tried if tried_better else cond1)
     np.testing.assert_array_equal(InverseMaps.from_state(lib.stored[0]).predict_batch(X), cond0)  # put back
     assert lib.labels == [0, 0, 0, 1, 1, 1, 2, 2] and sorted(lib.stored) == [0, 1]
+
+
+def test_a_tried_condition_that_runs_the_task_as_well_as_before_is_taken_back():
+    """Held-out loss alone can miss a return: the RMSE of the tried condition's trial decides too."""
+    lib, maps = ContextLibrary(), _trained_maps()
+    for seed in (1, 2, 3):
+        maps, _ = _assign(lib, maps, seed, 1.0, rmse=0.010)
+    maps, a = _assign(lib, maps, 4, 2.0, rmse=0.030)
+    assert a.new and a.context == 1
+    for seed in (5, 6):
+        maps, _ = _assign(lib, maps, seed, 2.0, rmse=0.010)
+    maps, a = _assign(lib, maps, 7, -1.0, rmse=0.2)
+    assert a.probe and a.context == 0
+    # Predicted badly (a plant unlike condition 0's), but run within 1.5 x its usual RMSE.
+    maps, a = _assign(lib, maps, 8, -1.0, rmse=0.014)
+    assert a.recognised and a.context == 0 and a.ratio > ON.ratio
+    assert lib.rmses[0] == [0.010, 0.010, 0.010, 0.014] and lib.rmses[1] == [0.010, 0.010]
 
 
 def _trial_pairs(seed, gain):

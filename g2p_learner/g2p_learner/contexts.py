@@ -11,9 +11,9 @@ ran the trial still predict what was recorded as well as they predicted their ow
 trials: the held-out loss (per leg, the median squared error of the maps on the trial's pairs,
 before training on them), against their usual loss. More than ``ratio`` times the usual on any
 leg means the plant changed. Then, if other conditions are stored, the one that predicts the
-trial best runs the next trial on trial: if that trial is as well predicted as its own were,
-that body is back and its maps go on from where they were; if not, or with nothing stored, the
-change is new and a new condition starts, warm-started from the maps that ran before it.
+trial best runs the next trial on trial: if it runs it about as well as its own trials
+(``rmse_ratio``), that body is back and its maps go on from where they were; if not, or with
+nothing stored, the change is new and a new condition starts.
 Training then weighs the current condition's data fully and everything else (the babbling,
 other conditions' trials) at ``share`` of that in total, so the maps follow the current body
 within a few trials, and another condition's maps are kept as they were, ready when that
@@ -49,14 +49,18 @@ class ContextConfig:
             included), as a share of the current condition's, in training.
         max_contexts: most conditions kept; when full, a change that fits no stored condition
             goes on with the condition that ran before it.
-        memory: trials of a condition whose held-out losses make its usual loss.
+        memory: trials of a condition whose held-out losses make its usual loss (and RMSEs its
+            usual RMSE).
+        rmse_ratio: a stored condition tried after a change is taken back if it ran the trial
+            with at most this times its usual RMSE (or predicted it within ``ratio``).
     """
 
     enabled: bool = False
     ratio: float = 5.0
-    share: float = 0.1
+    share: float = 0.3
     max_contexts: int = 4
     memory: int = 3
+    rmse_ratio: float = 1.5
 
     def validate(self) -> None:
         if not (np.isfinite(self.ratio) and self.ratio > 1.0):
@@ -67,6 +71,8 @@ class ContextConfig:
             raise ValueError(f"max_contexts must be in 1..16, got {self.max_contexts}")
         if not 1 <= self.memory <= 100:
             raise ValueError(f"context memory must be in 1..100, got {self.memory}")
+        if not (np.isfinite(self.rmse_ratio) and self.rmse_ratio >= 1.0):
+            raise ValueError(f"context rmse_ratio must be >= 1, got {self.rmse_ratio}")
 
 
 @dataclass
@@ -98,6 +104,7 @@ class ContextLibrary:
         self.labels: list[int] = []  # condition of each data set segment, in order
         self.stored: dict[int, dict] = {}  # maps state of every condition but the current one
         self.losses: dict[int, list[list[float]]] = {0: []}  # per condition: per-leg held-out losses
+        self.rmses: dict[int, list[float]] = {0: []}  # per condition: RMSE of the trials its maps ran
         # While a stored condition is tried after a change: the condition that ran before, the
         # tried one's maps as they were, and the segments that went to it on trial.
         self.probe: dict | None = None
@@ -115,17 +122,22 @@ class ContextLibrary:
         return np.median(np.array(recent), axis=0) if recent else None
 
     def assign(self, maps: InverseMaps, X: np.ndarray, Y: np.ndarray, mask: np.ndarray,
-               config: ContextConfig) -> tuple[InverseMaps, Assignment]:
+               config: ContextConfig, rmse: float = float("nan")) -> tuple[InverseMaps, Assignment]:
         """Decide the condition of a trial just appended (pairs X (4, n, 6), Y (4, n, 3)), run by ``maps``.
 
         The trial's held-out loss under the maps that ran it, against their usual loss, says
         whether the plant changed. After a change, a stored condition (the one that predicts
-        the trial best) runs the next trial; if that trial is then as well predicted as its own
-        trials were, the plant is back to that condition and it goes on; if not, the change is
-        new: a new condition starts from the maps that ran before the change, and the tried
-        condition is put back as it was. Only the maps that ran a trial judge it: what
-        activations a trial recorded depends on the maps that chose them (three tendons, two
-        joints: the co-contraction is theirs), so other maps predict it worse on any plant.
+        the trial best) runs the next trial: if it runs it about as well as it ran its own
+        trials (RMSE within ``rmse_ratio`` of its usual, or held-out loss within ``ratio``),
+        that body is back and its maps go on from where they were. If not, or with nothing
+        stored, the change is new: a new condition starts, warm-started from whichever maps
+        ran their trial after the change better, and the tried condition is put back as it was.
+        Only the maps that ran a trial judge it by held-out loss: the activations a trial
+        recorded depend on the maps that chose them (three tendons, two joints: the
+        co-contraction is theirs), so other maps predict it worse on any plant.
+
+        Args:
+            rmse: the trial's mean RMSE (rad), for the judgement of a tried condition.
 
         Returns:
             (the maps to train and run from now on, the decision). The maps are ``maps``
@@ -142,29 +154,32 @@ class ContextLibrary:
         ratio = float(np.max(loss / np.maximum(usual, 1e-12))) if usual is not None else float("nan")
         changed = usual is not None and ratio > config.ratio
         probe, self.probe = self.probe, None
+        if probe is not None and changed:
+            usual_rmse = self.usual_rmse(self.current, config.memory)
+            changed = not (usual_rmse is not None and rmse <= config.rmse_ratio * usual_rmse)
         if not changed:
-            self.losses[self.current].append([float(v) for v in loss])
+            self._record(loss, rmse)
             return maps, Assignment(self.current, recognised=probe is not None, ratio=ratio)
         if probe is not None:
-            # The tried condition did not fit either: put it back as it was; the trials since the
-            # change start a new condition from the maps that ran before it.
-            self.stored[self.current] = probe["backup"]
-            pending = [*probe["pending"], seg]
+            # The tried condition does not fit: put it back as it was; the trials since the change
+            # start a new condition (or, with the library full, go to the one that ran before it).
+            tried, self.stored[self.current] = maps, probe["backup"]
+            before = InverseMaps.from_state(_snapshot_state(self.stored[probe["from"]]))
+            start = tried if rmse < probe["rmse"] else before
             if self.count < config.max_contexts:
                 target = max(self.losses) + 1
-                self.losses[target] = []
-                out = InverseMaps.from_state(_snapshot_state(self.stored[probe["from"]]))
+                self.losses[target], self.rmses[target] = [], []
             else:
-                target = probe["from"]
-                out = InverseMaps.from_state(self.stored.pop(target))
-            for i in pending:
+                target, start = probe["from"], InverseMaps.from_state(self.stored.pop(probe["from"]))
+            for i in (*probe["pending"], seg):
                 self.labels[i] = target
             self.current = target
-            return out, Assignment(target, new=target != probe["from"], ratio=ratio)
+            return start, Assignment(target, new=target != probe["from"], ratio=ratio)
         if self.stored:
             best = min(self.stored, key=lambda k: float(_per_leg_loss(InverseMaps.from_state(self.stored[k]),
                                                                       X, Y, mask).sum()))
-            self.probe = {"from": self.current, "backup": _snapshot_state(self.stored[best]), "pending": [seg]}
+            self.probe = {"from": self.current, "backup": _snapshot_state(self.stored[best]), "pending": [seg],
+                          "rmse": float(rmse)}
             self.stored[self.current] = _snapshot(maps)
             out = InverseMaps.from_state(self.stored.pop(best))
             self.current = self.labels[seg] = best
@@ -172,10 +187,19 @@ class ContextLibrary:
         if self.count >= config.max_contexts:
             return maps, Assignment(self.current, ratio=ratio)
         target = max(self.losses) + 1
-        self.losses[target] = []
+        self.losses[target], self.rmses[target] = [], []
         self.stored[self.current] = _snapshot(maps)
         self.current = self.labels[seg] = target
         return InverseMaps.from_state(_snapshot(maps)), Assignment(target, new=True, ratio=ratio)
+
+    def _record(self, loss: np.ndarray, rmse: float) -> None:
+        self.losses[self.current].append([float(v) for v in loss])
+        if np.isfinite(rmse):
+            self.rmses.setdefault(self.current, []).append(float(rmse))
+
+    def usual_rmse(self, context: int, memory: int) -> float | None:
+        recent = self.rmses.get(context, [])[-memory:]
+        return float(np.median(recent)) if recent else None
 
     def segment_factors(self, sizes: np.ndarray, base: np.ndarray, share: float) -> np.ndarray:
         """Per-leg sample factors (4, n) that give the other conditions ``share`` of the weight.
@@ -197,7 +221,8 @@ class ContextLibrary:
         path = Path(path)
         tmp = path.with_name(path.name + ".tmp")
         torch.save({"current": self.current, "labels": list(self.labels), "stored": self.stored,
-                    "losses": {int(k): v for k, v in self.losses.items()}, "probe": self.probe}, tmp)
+                    "losses": {int(k): v for k, v in self.losses.items()},
+                    "rmses": {int(k): v for k, v in self.rmses.items()}, "probe": self.probe}, tmp)
         os.replace(tmp, path)
 
     @classmethod
@@ -218,6 +243,7 @@ class ContextLibrary:
             lib.labels = [int(v) for v in state["labels"]]
             lib.stored = {int(k): v for k, v in state["stored"].items()}
             lib.losses = {int(k): [list(map(float, x)) for x in v] for k, v in state["losses"].items()}
+            lib.rmses = {int(k): [float(x) for x in v] for k, v in state["rmses"].items()}
             lib.probe = state.get("probe")
         except (KeyError, TypeError, ValueError, RuntimeError, EOFError, pickle.UnpicklingError) as exc:
             raise ValueError(f"{path} does not hold a condition library ({exc})") from exc

@@ -77,11 +77,14 @@ class LearnerConfig:
         "doc": "lifelong learning with one set of maps per plant condition (g2p_learner.contexts)", "dynamic": True})
     context_ratio: float = field(default=5.0, metadata={
         "doc": "held-out loss over a condition's usual that makes a trial a new condition", "dynamic": True})
-    context_share: float = field(default=0.1, metadata={
+    context_share: float = field(default=0.3, metadata={
         "doc": "weight of other conditions' data as a share of the current one's", "dynamic": True})
     max_contexts: int = field(default=4, metadata={"doc": "most plant conditions kept", "dynamic": True})
     context_memory: int = field(default=3, metadata={
-        "doc": "trials whose held-out loss make a condition's usual loss", "dynamic": True})
+        "doc": "trials whose held-out loss (and RMSE) make a condition's usual", "dynamic": True})
+    context_rmse_ratio: float = field(default=1.5, metadata={
+        "doc": "a stored condition tried after a change is taken back within this times its usual RMSE",
+        "dynamic": True})
     # maps
     hidden: int = field(default=64, metadata={"doc": "hidden neurons per leg map"})
     hidden_activation: str = field(default="tanh", metadata={"doc": "tanh, sigmoid or relu"})
@@ -161,7 +164,7 @@ class LearnerConfig:
 
     def context_config(self) -> ContextConfig:
         return ContextConfig(self.contexts, self.context_ratio, self.context_share, self.max_contexts,
-                             self.context_memory)
+                             self.context_memory, self.context_rmse_ratio)
 
     def validate(self) -> None:
         """Raise ValueError with the reason for any setting that cannot work."""
@@ -447,8 +450,11 @@ class LearnerSession:
                  f"loss {loss:.5f}, training {secs:.2f} s")
         return BabbleOutcome(n_new, len(self.dataset), loss, secs, float(seg.t_s[0]), float(seg.t_s[-1]))
 
-    def learn_trial(self, seg: Segment, retrain: bool = True) -> tuple[float, float]:
+    def learn_trial(self, seg: Segment, retrain: bool = True, rmse: float = float("nan")) -> tuple[float, float]:
         """Append a trial's record (scored ticks and closing ticks) and retrain, warm-started.
+
+        ``rmse`` (the trial's mean RMSE, rad) helps the condition library (``contexts``) judge
+        a stored condition it tried.
 
         Returns:
             (training loss, training seconds); (nan, 0) without retraining.
@@ -465,7 +471,7 @@ class LearnerSession:
         self.trials_done = max(self.trials_done, int(seg.index))
         Xs, Ys = self.dataset.segment_arrays(-1)
         self.maps, self.last_assignment = self.contexts.assign(self.maps, Xs, Ys, self.dataset.free_mask(Xs),
-                                                               self.config.context_config())
+                                                               self.config.context_config(), rmse)
         if self.config.contexts:
             self.log(f"trial {seg.index}: {self.last_assignment.describe()}")
         if not retrain:
@@ -499,7 +505,7 @@ class LearnerSession:
             c = phase.closing
             seg = Segment("trial", number, np.r_[seg.t_s, c.t_s], np.r_[seg.position, np.array(c.q)],
                           np.r_[seg.activation, np.array(c.activation)])
-        loss, secs = self.learn_trial(seg, retrain)
+        loss, secs = self.learn_trial(seg, retrain, float(np.mean(rmse)))
         ctl = phase.controller
         out = TrialOutcome(number, phase.kind, float(log.t_s[0]), float(log.t_s[-1]), [float(v) for v in rmse],
                            float(np.mean(rmse)), len(self.dataset), loss, secs, phase.feedback, len(log),
