@@ -208,3 +208,17 @@ def test_session_keeps_the_library_in_its_checkpoint(tmp_path):
         np.testing.assert_array_equal(InverseMaps.from_state(back.contexts.stored[k]).predict_batch(X),
                                       InverseMaps.from_state(lib.stored[k]).predict_batch(X))
     np.testing.assert_array_equal(back._weights(), rig.session._weights())
+
+
+def test_a_leg_that_got_stuck_does_not_make_a_change():
+    lib, maps = ContextLibrary(), _trained_maps()
+    for seed in (1, 2, 3):
+        maps, _ = _assign(lib, maps, seed, 1.0)
+    X, mask = _trial(4)
+    Y = _plant(X, 1.0)
+    Y[0] = np.random.default_rng(0).uniform(0, 1, Y[0].shape)  # leg 0 babbled free all trial
+    stuck = np.array([True, False, False, False])
+    kept, a = lib.assign(maps, X, Y, mask, ON, stuck_legs=stuck)
+    assert kept is maps and not (a.new or a.probe) and a.ratio < ON.ratio
+    _, a = lib.assign(maps, X, Y, mask, ON)  # the same record, the leg not known to be stuck
+    assert a.new

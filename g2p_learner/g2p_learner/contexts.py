@@ -122,7 +122,8 @@ class ContextLibrary:
         return np.median(np.array(recent), axis=0) if recent else None
 
     def assign(self, maps: InverseMaps, X: np.ndarray, Y: np.ndarray, mask: np.ndarray,
-               config: ContextConfig, rmse: float = float("nan")) -> tuple[InverseMaps, Assignment]:
+               config: ContextConfig, rmse: float = float("nan"),
+               stuck_legs: np.ndarray | None = None) -> tuple[InverseMaps, Assignment]:
         """Decide the condition of a trial just appended (pairs X (4, n, 6), Y (4, n, 3)), run by ``maps``.
 
         The trial's held-out loss under the maps that ran it, against their usual loss, says
@@ -138,6 +139,9 @@ class ContextLibrary:
 
         Args:
             rmse: the trial's mean RMSE (rad), for the judgement of a tried condition.
+            stuck_legs: (4,) legs that got stuck in the trial (and babbled free): they are left
+                out of the change test unless all legs were, since a stuck leg's record is off
+                the task's path whatever the plant (the trial's data are kept all the same).
 
         Returns:
             (the maps to train and run from now on, the decision). The maps are ``maps``
@@ -151,7 +155,10 @@ class ContextLibrary:
         mask[~mask.any(axis=1)] = True
         loss = _per_leg_loss(maps, X, Y, mask)
         usual = self.usual(self.current, config.memory)
-        ratio = float(np.max(loss / np.maximum(usual, 1e-12))) if usual is not None else float("nan")
+        judged = np.ones(len(loss), dtype=bool)
+        if stuck_legs is not None and not np.all(stuck_legs):
+            judged = ~np.asarray(stuck_legs, dtype=bool)
+        ratio = float("nan") if usual is None else float(np.max((loss / np.maximum(usual, 1e-12))[judged]))
         changed = usual is not None and ratio > config.ratio
         probe, self.probe = self.probe, None
         if probe is not None and changed:

@@ -200,6 +200,7 @@ class TrialController:
         self._recover_t0 = np.full(N_LEGS, np.nan)
         self.recoveries = 0
         self.recovery_s = 0.0  # robot time legs spent babbling in recoveries, summed over legs
+        self.leg_recoveries = np.zeros(N_LEGS, dtype=np.int64)  # recoveries per leg
 
     def reference(self, t_s: float, task: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -293,6 +294,7 @@ class TrialController:
                     continue
                 self._recover_t0[leg] = t_s
                 self.recoveries += 1
+                self.leg_recoveries[leg] += 1
             inner = np.all((q_meas[joints] > self._inner_lo[joints]) & (q_meas[joints] < self._inner_hi[joints]))
             elapsed = t_s - self._recover_t0[leg]
             if (inner and elapsed >= 0.2) or elapsed >= fb.recover_max_s:

@@ -450,11 +450,12 @@ class LearnerSession:
                  f"loss {loss:.5f}, training {secs:.2f} s")
         return BabbleOutcome(n_new, len(self.dataset), loss, secs, float(seg.t_s[0]), float(seg.t_s[-1]))
 
-    def learn_trial(self, seg: Segment, retrain: bool = True, rmse: float = float("nan")) -> tuple[float, float]:
+    def learn_trial(self, seg: Segment, retrain: bool = True, rmse: float = float("nan"),
+                    stuck_legs: np.ndarray | None = None) -> tuple[float, float]:
         """Append a trial's record (scored ticks and closing ticks) and retrain, warm-started.
 
-        ``rmse`` (the trial's mean RMSE, rad) helps the condition library (``contexts``) judge
-        a stored condition it tried.
+        ``rmse`` (the trial's mean RMSE, rad) and ``stuck_legs`` (4 flags: legs that needed a
+        stuck-leg recovery in the trial) help the condition library (``contexts``) judge it.
 
         Returns:
             (training loss, training seconds); (nan, 0) without retraining.
@@ -471,7 +472,7 @@ class LearnerSession:
         self.trials_done = max(self.trials_done, int(seg.index))
         Xs, Ys = self.dataset.segment_arrays(-1)
         self.maps, self.last_assignment = self.contexts.assign(self.maps, Xs, Ys, self.dataset.free_mask(Xs),
-                                                               self.config.context_config(), rmse)
+                                                               self.config.context_config(), rmse, stuck_legs)
         if self.config.contexts:
             self.log(f"trial {seg.index}: {self.last_assignment.describe()}")
         if not retrain:
@@ -505,8 +506,9 @@ class LearnerSession:
             c = phase.closing
             seg = Segment("trial", number, np.r_[seg.t_s, c.t_s], np.r_[seg.position, np.array(c.q)],
                           np.r_[seg.activation, np.array(c.activation)])
-        loss, secs = self.learn_trial(seg, retrain, float(np.mean(rmse)))
         ctl = phase.controller
+        loss, secs = self.learn_trial(seg, retrain, float(np.mean(rmse)),
+                                      None if ctl is None else ctl.leg_recoveries > 0)
         out = TrialOutcome(number, phase.kind, float(log.t_s[0]), float(log.t_s[-1]), [float(v) for v in rmse],
                            float(np.mean(rmse)), len(self.dataset), loss, secs, phase.feedback, len(log),
                            ctl.recoveries if ctl is not None else 0, ctl.recovery_s if ctl is not None else 0.0,
