@@ -24,11 +24,12 @@ learner:
     weighting_floor: 0.1  # recency weight floor (run time)
     babble_weight: 0.1  # weight of babbling samples relative to refinement samples (run time)
     contexts: false  # lifelong learning with one set of maps per plant condition (g2p_learner.contexts) (run time)
-    context_ratio: 5.0  # held-out loss over a condition's usual that makes a trial a new condition (run time)
+    context_ratio: 5.0  # held-out loss over its usual, under the maps that ran a trial, that says the plant changed (run time)
     context_share: 0.3  # weight of other conditions' data as a share of the current one's (run time)
     max_contexts: 4  # most plant conditions kept (run time)
     context_memory: 3  # trials whose held-out loss (and RMSE) make a condition's usual (run time)
     context_rmse_ratio: 1.5  # a stored condition tried after a change is taken back within this times its usual RMSE (run time)
+    context_keep_babble: false  # babbling keeps its weight in every condition (not part of the other conditions' share) (run time)
     hidden: 64  # hidden neurons per leg map
     hidden_activation: "tanh"  # tanh, sigmoid or relu
     output_activation: "linear"  # linear (clipped) or sigmoid

@@ -53,6 +53,9 @@ class ContextConfig:
             usual RMSE).
         rmse_ratio: a stored condition tried after a change is taken back if it ran the trial
             with at most this times its usual RMSE (or predicted it within ``ratio``).
+        keep_babble: babbling keeps its own weight (``babble_weight``) in every condition
+            instead of counting among the other conditions' data: it is what covers the space
+            off the task's path.
     """
 
     enabled: bool = False
@@ -61,6 +64,7 @@ class ContextConfig:
     max_contexts: int = 4
     memory: int = 3
     rmse_ratio: float = 1.5
+    keep_babble: bool = False
 
     def validate(self) -> None:
         if not (np.isfinite(self.ratio) and self.ratio > 1.0):
@@ -208,16 +212,22 @@ class ContextLibrary:
         recent = self.rmses.get(context, [])[-memory:]
         return float(np.median(recent)) if recent else None
 
-    def segment_factors(self, sizes: np.ndarray, base: np.ndarray, share: float) -> np.ndarray:
+    def segment_factors(self, sizes: np.ndarray, base: np.ndarray, share: float,
+                        shared: np.ndarray | None = None) -> np.ndarray:
         """Per-leg sample factors (4, n) that give the other conditions ``share`` of the weight.
 
         Args:
             sizes: training pairs of each segment, in order.
             base: (4, n) sample weights before the library (scheme, babble weight, mask).
+            shared: segments that count as the current condition's whatever their label (the
+                babbling, with ``keep_babble``).
         """
         if len(self.labels) != len(sizes):
             raise ValueError(f"{len(self.labels)} condition labels for {len(sizes)} segments")
-        mine = np.repeat(np.array(self.labels) == self.current, sizes.astype(np.int64))[None, :]
+        own_seg = np.array(self.labels) == self.current
+        if shared is not None:
+            own_seg |= np.asarray(shared, dtype=bool)
+        mine = np.repeat(own_seg, sizes.astype(np.int64))[None, :]
         own = (base * mine).sum(axis=1, keepdims=True)
         other = (base * ~mine).sum(axis=1, keepdims=True)
         scale = np.where((own > 0) & (other > 0), np.minimum(1.0, share * own / np.maximum(other, 1e-12)), 1.0)

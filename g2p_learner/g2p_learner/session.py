@@ -76,7 +76,7 @@ class LearnerConfig:
     contexts: bool = field(default=False, metadata={
         "doc": "lifelong learning with one set of maps per plant condition (g2p_learner.contexts)", "dynamic": True})
     context_ratio: float = field(default=5.0, metadata={
-        "doc": "held-out loss over a condition's usual that makes a trial a new condition", "dynamic": True})
+        "doc": "held-out loss over its usual, under the maps that ran a trial, that says the plant changed", "dynamic": True})
     context_share: float = field(default=0.3, metadata={
         "doc": "weight of other conditions' data as a share of the current one's", "dynamic": True})
     max_contexts: int = field(default=4, metadata={"doc": "most plant conditions kept", "dynamic": True})
@@ -84,6 +84,9 @@ class LearnerConfig:
         "doc": "trials whose held-out loss (and RMSE) make a condition's usual", "dynamic": True})
     context_rmse_ratio: float = field(default=1.5, metadata={
         "doc": "a stored condition tried after a change is taken back within this times its usual RMSE",
+        "dynamic": True})
+    context_keep_babble: bool = field(default=False, metadata={
+        "doc": "babbling keeps its weight in every condition (not part of the other conditions' share)",
         "dynamic": True})
     # maps
     hidden: int = field(default=64, metadata={"doc": "hidden neurons per leg map"})
@@ -164,7 +167,7 @@ class LearnerConfig:
 
     def context_config(self) -> ContextConfig:
         return ContextConfig(self.contexts, self.context_ratio, self.context_share, self.max_contexts,
-                             self.context_memory, self.context_rmse_ratio)
+                             self.context_memory, self.context_rmse_ratio, self.context_keep_babble)
 
     def validate(self) -> None:
         """Raise ValueError with the reason for any setting that cannot work."""
@@ -485,7 +488,9 @@ class LearnerSession:
         """Training weights of all pairs: the data set's weighting, times the condition library's."""
         w = self.dataset.weights(self.config.weighting_config())
         if self.contexts.count > 1:
-            w = w * self.contexts.segment_factors(self.dataset.segment_sizes(), w, self.config.context_share)
+            shared = np.array([s.kind == "babble" for s in self.dataset.segments]) if self.config.context_keep_babble \
+                else None
+            w = w * self.contexts.segment_factors(self.dataset.segment_sizes(), w, self.config.context_share, shared)
             w = w * w.shape[1] / np.maximum(w.sum(axis=1, keepdims=True), 1e-12)
         return w
 
