@@ -29,7 +29,7 @@ learner:
     max_contexts: 4  # most plant conditions kept (run time)
     context_memory: 3  # trials whose held-out loss (and RMSE) make a condition's usual (run time)
     context_rmse_ratio: 1.5  # a stored condition tried after a change is taken back within this times its usual RMSE (run time)
-    context_keep_babble: false  # babbling keeps its weight in every condition (not part of the other conditions' share) (run time)
+    context_keep_babble: true  # babbling keeps its weight in every condition (not part of the other conditions' share) (run time)
     hidden: 64  # hidden neurons per leg map
     hidden_activation: "tanh"  # tanh, sigmoid or relu
     output_activation: "linear"  # linear (clipped) or sigmoid

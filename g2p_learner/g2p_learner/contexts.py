@@ -64,7 +64,7 @@ class ContextConfig:
     max_contexts: int = 4
     memory: int = 3
     rmse_ratio: float = 1.5
-    keep_babble: bool = False
+    keep_babble: bool = True
 
     def validate(self) -> None:
         if not (np.isfinite(self.ratio) and self.ratio > 1.0):

@@ -85,7 +85,7 @@ class LearnerConfig:
     context_rmse_ratio: float = field(default=1.5, metadata={
         "doc": "a stored condition tried after a change is taken back within this times its usual RMSE",
         "dynamic": True})
-    context_keep_babble: bool = field(default=False, metadata={
+    context_keep_babble: bool = field(default=True, metadata={
         "doc": "babbling keeps its weight in every condition (not part of the other conditions' share)",
         "dynamic": True})
     # maps
