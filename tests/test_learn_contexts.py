@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from g2p_learner.contexts import ContextConfig, ContextLibrary
+from g2p_learner.contexts import TRANSITION, ContextConfig, ContextLibrary
 from g2p_learner.dataset import N_INPUTS, N_LEGS, N_OUTPUTS
 from g2p_learner.inverse_map import InverseMaps, MapConfig
 
@@ -67,7 +67,7 @@ def test_changed_plant_starts_a_condition_and_the_old_one_comes_back_untouched()
     # ... and they predict it as well as their own trials: recognised.
     maps, a = _assign(lib, maps, 8, 1.0)
     assert a.recognised and a.context == 0 and not a.new
-    assert lib.labels == [0, 0, 0, 0, 1, 1, 1, 0, 0]
+    assert lib.labels == [0, 0, 0, 0, 1, 1, 1, TRANSITION, 0]
     assert list(lib.stored) == [1]
 
 

@@ -36,6 +36,10 @@ import torch
 from g2p_learner.inverse_map import InverseMaps
 
 
+TRANSITION = -1
+"""Label of the trial that showed a change, when a stored condition was then taken back."""
+
+
 @dataclass(frozen=True)
 class ContextConfig:
     """Settings of the library.
@@ -193,7 +197,11 @@ class ContextLibrary:
                           "rmse": float(rmse)}
             self.stored[self.current] = _snapshot(maps)
             out = InverseMaps.from_state(self.stored.pop(best))
-            self.current = self.labels[seg] = best
+            # The trial that showed the change was run by maps of another body: a tried condition
+            # that is taken back keeps it among the other conditions' data (at the share), since a
+            # trial gone wrong (legs stuck, babbling free) would otherwise weigh as much as a
+            # trial of its own.
+            self.current, self.labels[seg] = best, TRANSITION
             return out, Assignment(best, probe=True, ratio=ratio)
         if self.count >= config.max_contexts:
             return maps, Assignment(self.current, ratio=ratio)
