@@ -35,7 +35,6 @@ import torch
 
 from g2p_learner.inverse_map import InverseMaps
 
-
 TRANSITION = -1
 """Label of the trial that showed a change, when a stored condition was then taken back."""
 

@@ -76,7 +76,8 @@ class LearnerConfig:
     contexts: bool = field(default=False, metadata={
         "doc": "lifelong learning with one set of maps per plant condition (g2p_learner.contexts)", "dynamic": True})
     context_ratio: float = field(default=5.0, metadata={
-        "doc": "held-out loss over its usual, under the maps that ran a trial, that says the plant changed", "dynamic": True})
+        "doc": "held-out loss over its usual, under the maps that ran a trial, that says the plant changed",
+        "dynamic": True})
     context_share: float = field(default=0.3, metadata={
         "doc": "weight of other conditions' data as a share of the current one's", "dynamic": True})
     max_contexts: int = field(default=4, metadata={"doc": "most plant conditions kept", "dynamic": True})
