@@ -67,6 +67,7 @@ def test_changed_plant_starts_a_condition_and_the_old_one_comes_back_untouched()
     # ... and they predict it as well as their own trials: recognised.
     maps, a = _assign(lib, maps, 8, 1.0)
     assert a.recognised and a.context == 0 and not a.new
+    assert len(lib.losses[0]) == 1  # its usual loss starts again from the trial that recognised it
     assert lib.labels == [0, 0, 0, 0, 1, 1, 1, TRANSITION, 0]
     assert list(lib.stored) == [1]
 

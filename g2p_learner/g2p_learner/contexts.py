@@ -172,6 +172,12 @@ class ContextLibrary:
             usual_rmse = self.usual_rmse(self.current, config.memory)
             changed = not (usual_rmse is not None and rmse <= config.rmse_ratio * usual_rmse)
         if not changed:
+            if probe is not None:
+                # Taken back: its usual loss starts again from this trial. Its maps now also carry
+                # the other condition's trials (at the share) and predict a little worse than
+                # before the change; against the old usual, the next ordinary trial looked like a
+                # change (6.8 x over the graph, against 5.1 x for the return itself).
+                self.losses[self.current] = []
             self._record(loss, rmse)
             return maps, Assignment(self.current, recognised=probe is not None, ratio=ratio)
         if probe is not None:
