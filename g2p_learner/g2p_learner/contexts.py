@@ -125,8 +125,8 @@ class ContextLibrary:
         self.labels.append(self.current)
 
     def usual(self, context: int, memory: int) -> np.ndarray | None:
-        recent = self.losses.get(context, [])[-memory:]
-        return np.median(np.array(recent), axis=0) if recent else None
+        """Per-leg median held-out loss of the condition's last ``memory`` trials (None before any)."""
+        return _recent_median(self.losses.get(context, []), memory)
 
     def assign(self, maps: InverseMaps, X: np.ndarray, Y: np.ndarray, mask: np.ndarray,
                config: ContextConfig, rmse: float = float("nan"),
@@ -184,7 +184,7 @@ class ContextLibrary:
             # The tried condition does not fit: put it back as it was; the trials since the change
             # start a new condition (or, with the library full, go to the one that ran before it).
             tried, self.stored[self.current] = maps, probe["backup"]
-            before = InverseMaps.from_state(_snapshot_state(self.stored[probe["from"]]))
+            before = InverseMaps.from_state(copy.deepcopy(self.stored[probe["from"]]))
             start = tried if rmse < probe["rmse"] else before
             if self.count < config.max_contexts:
                 target = max(self.losses) + 1
@@ -196,12 +196,12 @@ class ContextLibrary:
             self.current = target
             return start, Assignment(target, new=target != probe["from"], ratio=ratio)
         if self.stored:
-            best = min(self.stored, key=lambda k: float(_per_leg_loss(InverseMaps.from_state(self.stored[k]),
-                                                                      X, Y, mask).sum()))
-            self.probe = {"from": self.current, "backup": _snapshot_state(self.stored[best]), "pending": [seg],
+            candidates = {k: InverseMaps.from_state(state) for k, state in self.stored.items()}
+            best = min(candidates, key=lambda k: float(_per_leg_loss(candidates[k], X, Y, mask).sum()))
+            self.probe = {"from": self.current, "backup": copy.deepcopy(self.stored.pop(best)), "pending": [seg],
                           "rmse": float(rmse)}
             self.stored[self.current] = _snapshot(maps)
-            out = InverseMaps.from_state(self.stored.pop(best))
+            out = candidates[best]
             # The trial that showed the change was run by maps of another body: a tried condition
             # that is taken back keeps it among the other conditions' data (at the share), since a
             # trial gone wrong (legs stuck, babbling free) would otherwise weigh as much as a
@@ -222,8 +222,9 @@ class ContextLibrary:
             self.rmses.setdefault(self.current, []).append(float(rmse))
 
     def usual_rmse(self, context: int, memory: int) -> float | None:
-        recent = self.rmses.get(context, [])[-memory:]
-        return float(np.median(recent)) if recent else None
+        """Median RMSE of the last ``memory`` trials the condition's maps ran (None before any)."""
+        usual = _recent_median(self.rmses.get(context, []), memory)
+        return None if usual is None else float(usual)
 
     def segment_factors(self, sizes: np.ndarray, base: np.ndarray, share: float,
                         shared: np.ndarray | None = None) -> np.ndarray:
@@ -287,8 +288,9 @@ def _snapshot(maps: InverseMaps) -> dict:
     return copy.deepcopy(maps.state())
 
 
-def _snapshot_state(state: dict) -> dict:
-    return copy.deepcopy(state)
+def _recent_median(values: list, memory: int) -> np.ndarray | None:
+    recent = values[-memory:]
+    return np.median(np.array(recent), axis=0) if recent else None
 
 
 def _per_leg_loss(maps: InverseMaps, X: np.ndarray, Y: np.ndarray, mask: np.ndarray) -> np.ndarray:

@@ -25,7 +25,7 @@ import numpy as np
 
 from g2p_common.names import N_JOINTS, N_TENDONS
 from g2p_learner.babbling import BabbleConfig, BabbleSchedule
-from g2p_learner.contexts import Assignment, ContextConfig, ContextLibrary
+from g2p_learner.contexts import ContextConfig, ContextLibrary
 from g2p_learner.dataset import Dataset, Segment, Smoothing, Weighting
 from g2p_learner.inverse_map import InverseMaps, MapConfig
 from g2p_learner.refinement import FeedbackConfig, TrialController, TrialLog
@@ -260,7 +260,6 @@ class LearnerSession:
         self.dataset = Dataset(config.lag_ticks, config.smoothing(), config.limit_margin)
         self.maps: InverseMaps | None = None
         self.contexts = ContextLibrary()
-        self.last_assignment: Assignment | None = None
         self.trials_done = 0
         self.outcomes: list[TrialOutcome] = []
         self.babbles_done = 0
@@ -475,10 +474,10 @@ class LearnerSession:
             raise RequestError(f"trial {seg.index} recorded too few ticks to learn from ({exc})") from exc
         self.trials_done = max(self.trials_done, int(seg.index))
         Xs, Ys = self.dataset.segment_arrays(-1)
-        self.maps, self.last_assignment = self.contexts.assign(self.maps, Xs, Ys, self.dataset.free_mask(Xs),
-                                                               self.config.context_config(), rmse, stuck_legs)
+        self.maps, decision = self.contexts.assign(self.maps, Xs, Ys, self.dataset.free_mask(Xs),
+                                                   self.config.context_config(), rmse, stuck_legs)
         if self.config.contexts:
-            self.log(f"trial {seg.index}: {self.last_assignment.describe()}")
+            self.log(f"trial {seg.index}: {decision.describe()}")
         if not retrain:
             return float("nan"), 0.0
         X, Y = self.dataset.arrays()
