@@ -211,6 +211,27 @@ def test_session_keeps_the_library_in_its_checkpoint(tmp_path):
     np.testing.assert_array_equal(back._weights(), rig.session._weights())
 
 
+def test_a_checkpoint_with_one_condition_keeps_its_usual_loss(tmp_path):
+    """Resumed before any change, the library still knows the loss a change is measured against."""
+    import dataclasses
+
+    from g2p_learner.pipeline import InProcessRig
+    from g2p_learner.session import LearnerConfig, LearnerSession
+    from quad_sim_driver.plant import PlantConfig
+
+    cfg = LearnerConfig(epochs_babble=3, epochs_refine=1, hidden=16, seed=3, contexts=True, context_ratio=1e6,
+                        checkpoint_dir=str(tmp_path / "ckpt"))
+    rig = InProcessRig(cfg, plant_config=PlantConfig(seed=3), rest_s=0.2, log=lambda s: None)
+    rig.babble(4.0, seed=1)
+    rig.refine(2, 2.0)
+    lib = rig.session.contexts
+    assert lib.count == 1 and len(lib.losses[0]) == 2
+    rig.session.save_checkpoint()
+    back = LearnerSession(dataclasses.replace(cfg, resume=True), log=lambda s: None)
+    back.load_checkpoint()
+    assert back.contexts.losses == lib.losses and back.contexts.labels == lib.labels
+
+
 def test_a_leg_that_got_stuck_does_not_make_a_change():
     lib, maps = ContextLibrary(), _trained_maps()
     for seed in (1, 2, 3):

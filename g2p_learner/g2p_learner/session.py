@@ -543,7 +543,8 @@ class LearnerSession:
         self.dataset.save(tmp / "dataset.npz")
         if self.maps is not None:
             self.maps.save(tmp / "maps.pt")
-        if self.contexts.count > 1:
+        if self.config.contexts or self.contexts.count > 1:
+            # With the library on, also with one condition: its usual losses judge the next trial.
             self.contexts.save(tmp / CONTEXTS_FILE)
         progress = {"trials_done": self.trials_done, "babbles_done": self.babbles_done,
                     "outcomes": [asdict(o) for o in self.outcomes], "config": asdict(self.config)}
