@@ -180,7 +180,7 @@ def test_experiment_and_adaptation_scripts_side_by_side(tmp_path):
     assert [r["plant"] for r in rows] == ["original", "original", "changed", "changed", "original again"]
     with open(ad_out / "adaptation.csv") as fh:
         what = [r["what"] for r in csv.DictReader(fh)]
-    assert what[:2] == ["before the change", "right after the change"]
+    assert what[:3] == ["before the change", "before the change, median of trials 1-2", "right after the change"]
     assert "original plant again, first trial" in what
     assert "WITHIN REACH" in (ad_out / "reach.txt").read_text()
     assert "GOAL" in (ad_out / "verdict.txt").read_text()

@@ -275,8 +275,12 @@ def test_plant_changes_split_the_trials_into_phases(tmp_path):
     assert rows["original plant again, first trial"]["trial"] == 14
     before = math.degrees(float(np.mean(np.abs(offsets[1]))))
     assert rows["before the change"]["rmse_deg_mean"] == pytest.approx(before, abs=1e-3)
+    # Ratios against the median of the trials before the change (here the two of them).
+    median = float(np.median([np.mean(np.abs(offsets[k])) for k in (0, 1)]))
+    assert rows["before the change, median of trials 1-2"]["rmse_deg_mean"] == pytest.approx(
+        math.degrees(median), abs=1e-3)
     assert rows["right after the change"]["ratio_to_before"] == pytest.approx(
-        float(np.mean(np.abs(offsets[2]))) / float(np.mean(np.abs(offsets[1]))), abs=1e-3)
+        float(np.mean(np.abs(offsets[2]))) / median, abs=1e-3)
     assert rep.files["adaptation_csv"].is_file()
     assert rep.files["fig_adaptation"].read_bytes()[:4] == b"\x89PNG"
     assert [r["plant"] for r in _csv(rep.files["summary_csv"])][-1] == "original again"

@@ -77,6 +77,8 @@ PLANT_DEFAULTS: dict[str, Any] = {
 """Contract defaults, taken as the starting plant when the bag missed the declarations."""
 
 MODE_NAMES = {0: "idle", 1: "babble", 2: "refine", 3: "replay"}
+BASELINE_TRIALS = 5
+"""Trials before a plant change whose median RMSE the adaptation rows compare with."""
 ADAPTATION_STEPS = (5, 10)
 """Refinements on the changed plant after which the adaptation table reports the RMSE."""
 
@@ -560,6 +562,9 @@ def format_table(trials: Sequence[TrialEval], phases: Sequence[PlantPhase], run:
 def adaptation_rows(trials: Sequence[TrialEval], phases: Sequence[PlantPhase]) -> list[dict[str, Any]]:
     """RMSE around the first plant change: before, right after, after 5 and 10 refinements, restored.
 
+    ``ratio_to_before`` is against the median of the last ``BASELINE_TRIALS`` trials before
+    the change (its own row), as the adaptation verdict (``g2p_learner.experiment``) judges.
+
     Returns:
         rows with ``what``, ``trial``, ``rmse_deg_mean`` and ``ratio_to_before`` ([] without a change).
     """
@@ -572,7 +577,10 @@ def adaptation_rows(trials: Sequence[TrialEval], phases: Sequence[PlantPhase]) -
     changed = by_phase.get(1, [])
     if not before or not changed:
         return []
-    ref = float(np.mean(before[-1].rmse_deg))
+    # Against the median of the last BASELINE_TRIALS trials, as the adaptation verdict judges
+    # (one trial against one trial is within the spread from trial to trial).
+    base = before[-BASELINE_TRIALS:]
+    ref = float(np.median([np.mean(ev.rmse_deg) for ev in base]))
     rows = []
 
     def add(what: str, ev: TrialEval) -> None:
@@ -581,6 +589,9 @@ def adaptation_rows(trials: Sequence[TrialEval], phases: Sequence[PlantPhase]) -
                      "rmse_deg_mean": round(m, 4), "ratio_to_before": round(m / ref, 3) if ref > 0 else float("nan")})
 
     add("before the change", before[-1])
+    rows.append({"what": f"before the change, median of trials {base[0].record.trial}-{base[-1].record.trial}",
+                 "trial": before[-1].record.trial, "plant": phases[0].label, "rmse_deg_mean": round(ref, 4),
+                 "ratio_to_before": 1.0})
     add("right after the change", changed[0])
     for k in ADAPTATION_STEPS:
         if len(changed) > k:
