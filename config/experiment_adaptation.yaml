@@ -19,7 +19,7 @@ adaptation:
   # Trials on the changed plant: the first runs the maps from before the change, the k+1-th
   # the maps after k refinements on it, so 11 trials report the RMSE after 5 and after 10.
   changed_trials: 11
-  restored_trials: 3     # trials on the original plant at the end (the check: their median)
+  restored_trials: 5     # trials on the original plant at the end (the check: their median, as before the change)
   # The pre-change RMSE is the median of this many trials before the change (one trial against
   # one trial is within the spread from trial to trial: 0.45-0.68 deg over trials 11-15).
   baseline_trials: 5

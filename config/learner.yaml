@@ -26,6 +26,7 @@ learner:
     contexts: false  # lifelong learning with one set of maps per plant condition (g2p_learner.contexts) (run time)
     context_ratio: 5.0  # held-out loss over its usual, under the maps that ran a trial, that says the plant changed (run time)
     context_share: 0.3  # weight of other conditions' data as a share of the current one's (run time)
+    context_share_trials: 5  # the current condition borrows context_share while it has at most this many trials, in proportion less beyond (0 = always context_share) (run time)
     max_contexts: 4  # most plant conditions kept (run time)
     context_memory: 3  # trials whose held-out loss (and RMSE) make a condition's usual (run time)
     context_rmse_ratio: 1.5  # a stored condition tried after a change is taken back within this times its usual RMSE (run time)

@@ -147,6 +147,21 @@ def test_other_conditions_get_their_share_of_the_weight():
         lib.segment_factors(np.array([100, 70]), base, share=0.1)
 
 
+def test_a_condition_with_many_trials_borrows_less():
+    lib = ContextLibrary()
+    kinds = ["babble"] + ["trial"] * 12 + ["trial"] * 2
+    lib.labels, lib.current = [0] + [0] * 12 + [1] * 2, 1
+    assert lib.borrowed_share(kinds, 0.3, 5) == 0.3  # young: two trials of its own
+    assert lib.borrowed_share(kinds, 0.3, 0) == 0.3  # off
+    lib.current = 0  # twelve trials (the babbling is no trial)
+    assert lib.borrowed_share(kinds, 0.3, 5) == pytest.approx(0.3 * 5 / 12)
+    lib.labels[-1] = TRANSITION  # a transition trial belongs to no condition
+    lib.current = 1
+    assert lib.borrowed_share(kinds, 0.3, 1) == 0.3
+    with pytest.raises(ValueError, match="labels"):
+        lib.borrowed_share(kinds[:-1], 0.3, 5)
+
+
 def test_library_saves_and_loads(tmp_path):
     lib, maps = ContextLibrary(), _trained_maps()
     lib.label()

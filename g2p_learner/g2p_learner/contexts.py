@@ -226,6 +226,24 @@ class ContextLibrary:
         usual = _recent_median(self.rmses.get(context, []), memory)
         return None if usual is None else float(usual)
 
+    def borrowed_share(self, kinds: list[str], share: float, young_trials: int) -> float:
+        """The other conditions' share of the training weight for the current condition.
+
+        A young condition leans on the others (their trials cover the task's path); one with
+        more than ``young_trials`` trials of its own borrows in proportion less, so a body
+        that comes back is not pulled towards the one it was away in. ``young_trials`` 0:
+        always ``share``.
+
+        Args:
+            kinds: each segment's kind (``babble`` segments are not trials), in order.
+        """
+        if len(kinds) != len(self.labels):
+            raise ValueError(f"{len(self.labels)} condition labels for {len(kinds)} segments")
+        if young_trials <= 0:
+            return share
+        own = sum(1 for kind, c in zip(kinds, self.labels, strict=True) if kind != "babble" and c == self.current)
+        return share * min(1.0, young_trials / max(own, 1))
+
     def segment_factors(self, sizes: np.ndarray, base: np.ndarray, share: float,
                         shared: np.ndarray | None = None) -> np.ndarray:
         """Per-leg sample factors (4, n) that give the other conditions ``share`` of the weight.

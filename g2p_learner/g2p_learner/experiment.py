@@ -96,7 +96,7 @@ class AdaptationSettings:
     change: dict[str, Any] = field(default_factory=dict)
     max_load_share: float = 0.9
     changed_trials: int = 10
-    restored_trials: int = 3
+    restored_trials: int = 5
     baseline_trials: int = 5
     recovery_ratio: float = 1.5
     recovery_within: int = 5

@@ -80,6 +80,9 @@ class LearnerConfig:
         "dynamic": True})
     context_share: float = field(default=0.3, metadata={
         "doc": "weight of other conditions' data as a share of the current one's", "dynamic": True})
+    context_share_trials: int = field(default=5, metadata={
+        "doc": "the current condition borrows context_share while it has at most this many trials, "
+               "in proportion less beyond (0 = always context_share)", "dynamic": True})
     max_contexts: int = field(default=4, metadata={"doc": "most plant conditions kept", "dynamic": True})
     context_memory: int = field(default=3, metadata={
         "doc": "trials whose held-out loss (and RMSE) make a condition's usual", "dynamic": True})
@@ -182,6 +185,8 @@ class LearnerConfig:
             raise ValueError(f"min_steps_babble must be in 0..1000000, got {self.min_steps_babble}")
         if not 0 <= self.lag_ticks <= 50:
             raise ValueError(f"lag_ticks must be in 0..50, got {self.lag_ticks}")
+        if not 0 <= self.context_share_trials <= 10_000:
+            raise ValueError(f"context_share_trials must be in 0..10000, got {self.context_share_trials}")
         if self.resume and not self.checkpoint_dir:
             raise ValueError("resume needs checkpoint_dir: the folder of the checkpoint to continue from")
         self.babble().validate()
@@ -490,7 +495,9 @@ class LearnerSession:
         if self.contexts.count > 1:
             shared = np.array([s.kind == "babble" for s in self.dataset.segments]) if self.config.context_keep_babble \
                 else None
-            w = w * self.contexts.segment_factors(self.dataset.segment_sizes(), w, self.config.context_share, shared)
+            w = w * self.contexts.segment_factors(self.dataset.segment_sizes(), w, self.contexts.borrowed_share(
+                [seg.kind for seg in self.dataset.segments], self.config.context_share,
+                self.config.context_share_trials), shared)
             w = w * w.shape[1] / np.maximum(w.sum(axis=1, keepdims=True), 1e-12)
         return w
 
