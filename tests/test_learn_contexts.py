@@ -115,6 +115,74 @@ def test_a_tried_condition_that_runs_the_task_as_well_as_before_is_taken_back():
     assert lib.rmses[0] == [0.010, 0.010, 0.010, 0.014] and lib.rmses[1] == [0.010, 0.010]
 
 
+def _two_conditions():
+    """A library after a change: condition 1 (gain 2) in use, condition 0 (gain 1) stored."""
+    lib, maps = ContextLibrary(), _trained_maps()
+    lib.label()
+    for seed in (1, 2, 3):
+        maps, _ = _assign(lib, maps, seed, 1.0, rmse=0.010)
+    maps, a = _assign(lib, maps, 4, 2.0, rmse=0.030)
+    assert a.new and a.context == 1
+    Xn, _ = _trial(200, 3000)
+    maps.fit(Xn, _plant(Xn, 2.0), epochs=20)
+    for seed in (5, 6):
+        maps, _ = _assign(lib, maps, seed, 2.0, rmse=0.010)
+    return lib, maps
+
+
+def _early(lib, maps, seed, gain, config=ON):
+    return lib.propose_early(maps, *_trial_pairs(seed, gain), np.ones((N_LEGS, 600), bool), config)
+
+
+def test_a_change_seen_mid_trial_lets_a_stored_condition_run_the_rest():
+    lib, maps = _two_conditions()
+    X, _ = _trial(50)
+    stored0 = InverseMaps.from_state(lib.stored[0]).predict_batch(X)
+    cond1 = maps.predict_batch(X)
+    # The first part of a trial on the same plant: no switch.
+    assert _early(lib, maps, 20, 2.0) is None
+    # The first part of a trial on the original plant: condition 0, as stored, is proposed ...
+    labels = list(lib.labels)
+    p = _early(lib, maps, 21, 1.0)
+    assert p.context == 0 and p.ratio > ON.ratio
+    assert lib.current == 1 and lib.probe is None and lib.labels == labels  # (a proposal changes nothing)
+    # ... and runs the rest of the trial; the maps in use are stored as they were.
+    early = lib.take_early(p)
+    assert lib.current == 0 and list(lib.stored) == [1]
+    np.testing.assert_array_equal(early.predict_batch(X), stored0)
+    np.testing.assert_array_equal(InverseMaps.from_state(lib.stored[1]).predict_batch(X), cond1)
+    assert _early(lib, early, 22, 1.0) is None  # no second switch while it is tried
+    # The part before the switch is the transition, the rest is judged as the try: recognised.
+    lib.pending_part(0.05)
+    maps, a = _assign(lib, early, 23, 1.0, rmse=0.012)
+    assert a.recognised and a.context == 0 and maps is early
+    assert lib.labels == [0, 0, 0, 0, 1, 1, 1, TRANSITION, 0]
+    with pytest.raises(ValueError, match="switch"):
+        lib.pending_part(0.05)
+
+
+def test_a_mid_trial_try_that_fails_starts_a_new_condition_with_the_whole_trial():
+    lib, maps = _two_conditions()
+    X, _ = _trial(50)
+    cond0 = InverseMaps.from_state(lib.stored[0]).predict_batch(X)
+    early = lib.take_early(_early(lib, maps, 21, -1.0))
+    early.fit(*_trial_pairs(9, -1.0), epochs=2)  # (the session trains the tried maps on the trial)
+    lib.pending_part(0.05)
+    maps, a = _assign(lib, early, 23, -1.0, rmse=0.2)  # a third plant: condition 0 does not fit
+    assert a.new and a.context == 2
+    assert lib.labels == [0, 0, 0, 0, 1, 1, 1, 2, 2] and sorted(lib.stored) == [0, 1]
+    np.testing.assert_array_equal(InverseMaps.from_state(lib.stored[0]).predict_batch(X), cond0)  # put back
+
+
+def test_nothing_is_switched_mid_trial_without_a_stored_condition():
+    lib, maps = ContextLibrary(), _trained_maps()
+    for seed in (1, 2, 3):
+        maps, _ = _assign(lib, maps, seed, 1.0)
+    assert _early(lib, maps, 4, 2.0) is None
+    lib, maps = _two_conditions()
+    assert _early(lib, maps, 4, 1.0, ContextConfig()) is None  # library off
+
+
 def _trial_pairs(seed, gain):
     X, _ = _trial(seed)
     return X, _plant(X, gain)
@@ -245,6 +313,48 @@ def test_a_checkpoint_with_one_condition_keeps_its_usual_loss(tmp_path):
     back = LearnerSession(dataclasses.replace(cfg, resume=True), log=lambda s: None)
     back.load_checkpoint()
     assert back.contexts.losses == lib.losses and back.contexts.labels == lib.labels
+
+
+@pytest.mark.parametrize("background", [False, True])
+def test_session_switches_maps_mid_trial_and_splits_the_record(background):
+    """Over the in-process rig: a change seen early in a trial hands the rest to a stored condition.
+
+    ``background``: the look runs in a thread beside the ticks, as in the learner node.
+    """
+    import copy
+
+    from g2p_learner.pipeline import InProcessRig
+    from g2p_learner.session import LearnerConfig
+    from quad_sim_driver.plant import PlantConfig
+
+    lines = []
+    cfg = LearnerConfig(epochs_babble=3, epochs_refine=1, hidden=16, seed=3, contexts=True, context_check_s=1.0)
+    rig = InProcessRig(cfg, plant_config=PlantConfig(seed=3), rest_s=0.2, log=lines.append)
+    rig.session.background_checks = background
+    rig.babble(4.0, seed=1)
+    rig.refine(1, 2.0)
+    session, lib = rig.session, rig.session.contexts
+    # A stored condition, and a usual loss no trial can match: the next trial's first second says "changed".
+    lib.stored[1] = copy.deepcopy(session.maps.state())
+    lib.losses[1], lib.rmses[1] = [], []
+    lib.losses[0] = [[1e-12] * N_LEGS]
+    X, _ = session.dataset.arrays()
+    stored = InverseMaps.from_state(lib.stored[1]).predict_batch(X)
+    n_seg = len(session.dataset.segments)
+    out = rig.refine(1, 2.0)[0]
+    assert any("s in: plant changed" in line and "stored condition 1" in line for line in lines)
+    segs = session.dataset.segments[n_seg:]
+    assert [(s.kind, s.index) for s in segs] == [("trial", 2), ("trial", 2)]
+    # The look starts at the first tick 1 s in; the switch is at the first tick after it ends.
+    switch_s = segs[1].t_s[0] - segs[0].t_s[0]
+    assert segs[0].t_s[-1] < segs[1].t_s[0]
+    assert switch_s == pytest.approx(1.01, abs=0.015) if not background else 1.0 < switch_s < 2.0
+    closing = len(segs[0]) + len(segs[1]) - out.samples  # the closing blend's ticks are in the record too
+    assert abs(closing - cfg.end_blend * cfg.control_rate) <= 1
+    # The try had no usual to fail against: taken back, the part before the switch is the transition.
+    assert lib.labels[-2:] == [TRANSITION, 1] and lib.current == out.context == 1 and 0 in lib.stored
+    assert not np.array_equal(session.maps.predict_batch(X), stored)  # trained on since
+    assert len(lib.labels) == len(session.dataset.segments)
 
 
 def test_a_leg_that_got_stuck_does_not_make_a_change():

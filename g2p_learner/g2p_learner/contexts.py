@@ -103,6 +103,17 @@ class Assignment:
         return f"condition {self.context}{ratio}"
 
 
+@dataclass
+class EarlySwitch:
+    """A mid-trial switch to a stored condition, proposed by :meth:`ContextLibrary.propose_early`."""
+
+    context: int  # the stored condition to run the rest of the trial
+    ratio: float  # worst leg's held-out loss of the part so far over its maps' usual loss
+    maps: InverseMaps  # that condition's maps, ready to run
+    backup: dict  # its stored state, to put back if the try fails
+    snapshot: dict  # the state of the maps in use, to store
+
+
 class ContextLibrary:
     """Labels of the data set's segments, the maps of the conditions not in use, their losses."""
 
@@ -158,15 +169,8 @@ class ContextLibrary:
         self.labels.append(self.current)
         if not config.enabled:
             return maps, Assignment(self.current)
-        mask = mask.copy()
-        mask[~mask.any(axis=1)] = True
-        loss = _per_leg_loss(maps, X, Y, mask)
-        usual = self.usual(self.current, config.memory)
-        judged = np.ones(len(loss), dtype=bool)
-        if stuck_legs is not None and not np.all(stuck_legs):
-            judged = ~np.asarray(stuck_legs, dtype=bool)
-        ratio = float("nan") if usual is None else float(np.max((loss / np.maximum(usual, 1e-12))[judged]))
-        changed = usual is not None and ratio > config.ratio
+        mask = _some_mask(mask)
+        loss, ratio, changed = self._judge(maps, X, Y, mask, config, stuck_legs)
         probe, self.probe = self.probe, None
         if probe is not None and changed:
             usual_rmse = self.usual_rmse(self.current, config.memory)
@@ -196,17 +200,12 @@ class ContextLibrary:
             self.current = target
             return start, Assignment(target, new=target != probe["from"], ratio=ratio)
         if self.stored:
-            candidates = {k: InverseMaps.from_state(state) for k, state in self.stored.items()}
-            best = min(candidates, key=lambda k: float(_per_leg_loss(candidates[k], X, Y, mask).sum()))
-            self.probe = {"from": self.current, "backup": copy.deepcopy(self.stored.pop(best)), "pending": [seg],
-                          "rmse": float(rmse)}
-            self.stored[self.current] = _snapshot(maps)
-            out = candidates[best]
+            out, best = self._try_stored(maps, X, Y, mask, [seg], rmse)
             # The trial that showed the change was run by maps of another body: a tried condition
             # that is taken back keeps it among the other conditions' data (at the share), since a
             # trial gone wrong (legs stuck, babbling free) would otherwise weigh as much as a
             # trial of its own.
-            self.current, self.labels[seg] = best, TRANSITION
+            self.labels[seg] = TRANSITION
             return out, Assignment(best, probe=True, ratio=ratio)
         if self.count >= config.max_contexts:
             return maps, Assignment(self.current, ratio=ratio)
@@ -215,6 +214,70 @@ class ContextLibrary:
         self.stored[self.current] = _snapshot(maps)
         self.current = self.labels[seg] = target
         return InverseMaps.from_state(_snapshot(maps)), Assignment(target, new=True, ratio=ratio)
+
+    def propose_early(self, maps: InverseMaps, X: np.ndarray, Y: np.ndarray, mask: np.ndarray,
+                      config: ContextConfig, stuck_legs: np.ndarray | None = None) -> EarlySwitch | None:
+        """Mid-trial: whether the trial's first part (pairs X, Y), run by ``maps``, shows a change.
+
+        The same test as after a trial (held-out loss against the usual loss of the maps that
+        ran it). On a change with conditions stored, the proposal is that the one that predicts
+        the part best runs the rest of the trial, which is then its try (:meth:`assign` judges
+        it when the trial is appended). The library is not changed here (this may run beside
+        the control loop); :meth:`take_early` makes the switch. Without a change, with nothing
+        stored or while a condition is being tried: None (a new body is only started after a
+        whole trial).
+        """
+        if not config.enabled or not self.stored or self.probe is not None:
+            return None
+        mask = _some_mask(mask)
+        _, ratio, changed = self._judge(maps, X, Y, mask, config, stuck_legs)
+        if not changed:
+            return None
+        candidates = {k: InverseMaps.from_state(copy.deepcopy(state)) for k, state in self.stored.items()}
+        best = min(candidates, key=lambda k: float(_per_leg_loss(candidates[k], X, Y, mask).sum()))
+        return EarlySwitch(best, ratio, candidates[best], copy.deepcopy(self.stored[best]), _snapshot(maps))
+
+    def take_early(self, proposal: EarlySwitch) -> InverseMaps:
+        """Make a proposal of :meth:`propose_early` the library's state; returns the maps to run with.
+
+        The session then appends the trial's part before the switch and calls :meth:`pending_part`.
+        """
+        self.stored.pop(proposal.context)
+        self.probe = {"from": self.current, "backup": proposal.backup, "pending": [], "rmse": float("nan")}
+        self.stored[self.current] = proposal.snapshot
+        self.current = proposal.context
+        return proposal.maps
+
+    def pending_part(self, rmse: float) -> None:
+        """Label the segment just appended (a trial's part before a switch of :meth:`take_early`) as
+        the change's transition, with its RMSE (rad), as :meth:`assign` labels a whole trial."""
+        if self.probe is None or self.probe["pending"]:
+            raise ValueError("no condition switched to mid-trial")
+        self.probe["pending"].append(len(self.labels))
+        self.probe["rmse"] = float(rmse)
+        self.labels.append(TRANSITION)
+
+    def _judge(self, maps: InverseMaps, X: np.ndarray, Y: np.ndarray, mask: np.ndarray, config: ContextConfig,
+               stuck_legs: np.ndarray | None) -> tuple[np.ndarray, float, bool]:
+        """(per-leg held-out loss, worst judged leg's ratio to the usual, whether that says a change)."""
+        loss = _per_leg_loss(maps, X, Y, mask)
+        usual = self.usual(self.current, config.memory)
+        judged = np.ones(len(loss), dtype=bool)
+        if stuck_legs is not None and not np.all(stuck_legs):
+            judged = ~np.asarray(stuck_legs, dtype=bool)
+        ratio = float("nan") if usual is None else float(np.max((loss / np.maximum(usual, 1e-12))[judged]))
+        return loss, ratio, usual is not None and ratio > config.ratio
+
+    def _try_stored(self, maps: InverseMaps, X: np.ndarray, Y: np.ndarray, mask: np.ndarray,
+                    pending: list[int], rmse: float) -> tuple[InverseMaps, int]:
+        """Make the stored condition that predicts X, Y best the current one, on trial; store ``maps``."""
+        candidates = {k: InverseMaps.from_state(state) for k, state in self.stored.items()}
+        best = min(candidates, key=lambda k: float(_per_leg_loss(candidates[k], X, Y, mask).sum()))
+        self.probe = {"from": self.current, "backup": copy.deepcopy(self.stored.pop(best)), "pending": pending,
+                      "rmse": float(rmse)}
+        self.stored[self.current] = _snapshot(maps)
+        self.current = best
+        return candidates[best], best
 
     def _record(self, loss: np.ndarray, rmse: float) -> None:
         self.losses[self.current].append([float(v) for v in loss])
@@ -299,6 +362,13 @@ class ContextLibrary:
         if len(lib.labels) != n_segments:
             raise ValueError(f"{path} labels {len(lib.labels)} segments, the data set has {n_segments}")
         return lib
+
+
+def _some_mask(mask: np.ndarray) -> np.ndarray:
+    """The mask, with every sample of a leg that has none in it (all at the joint ends)."""
+    mask = mask.copy()
+    mask[~mask.any(axis=1)] = True
+    return mask
 
 
 def _snapshot(maps: InverseMaps) -> dict:

@@ -314,6 +314,14 @@ class Dataset:
         self._Y = [p[1] for p in pairs]
 
     def _pairs(self, seg: Segment) -> tuple[np.ndarray, np.ndarray]:
+        return self.pairs(seg)
+
+    def pairs(self, seg: Segment) -> tuple[np.ndarray, np.ndarray]:
+        """The training pairs a record would give, X (4, n, 6), Y (4, n, 3), without adding it.
+
+        Raises:
+            ValueError: if no piece of the record is long enough to differentiate.
+        """
         pieces = split_at_gaps(seg.t_s)
         need = self.smoothing.window + self.lag_ticks
         parts = [pairs_from_stream(seg.t_s[a:b], seg.position[a:b], seg.activation[a:b], self.lag_ticks,

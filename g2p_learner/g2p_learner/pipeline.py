@@ -48,6 +48,7 @@ class InProcessRig:
         self.plant.reset()
         self.tension = TensionController(TensionPIConfig(), watchdog_timeout_s=0.1, nominal_dt_s=self.dt_s)
         self.session = LearnerSession(learner, log=log)
+        self.session.background_checks = False  # tick for tick the same run every time
         self.task = task or make_task("trot")
         self.kind = getattr(self.task, "kind", "trot")
         self.rest_s = rest_s

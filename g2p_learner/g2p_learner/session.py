@@ -25,7 +25,7 @@ import numpy as np
 
 from g2p_common.names import N_JOINTS, N_TENDONS
 from g2p_learner.babbling import BabbleConfig, BabbleSchedule
-from g2p_learner.contexts import ContextConfig, ContextLibrary
+from g2p_learner.contexts import ContextConfig, ContextLibrary, EarlySwitch
 from g2p_learner.dataset import Dataset, Segment, Smoothing, Weighting
 from g2p_learner.inverse_map import InverseMaps, MapConfig
 from g2p_learner.refinement import FeedbackConfig, TrialController, TrialLog
@@ -83,6 +83,9 @@ class LearnerConfig:
     context_share_trials: int = field(default=5, metadata={
         "doc": "the current condition borrows context_share while it has at most this many trials, "
                "in proportion less beyond (0 = always context_share)", "dynamic": True})
+    context_check_s: float = field(default=6.0, metadata={
+        "doc": "time into a trial (s) at which its first part is checked for a change; on one, a stored condition "
+               "runs the rest of the trial (0 = only after each trial)", "dynamic": True})
     max_contexts: int = field(default=4, metadata={"doc": "most plant conditions kept", "dynamic": True})
     context_memory: int = field(default=3, metadata={
         "doc": "trials whose held-out loss (and RMSE) make a condition's usual", "dynamic": True})
@@ -185,6 +188,8 @@ class LearnerConfig:
             raise ValueError(f"min_steps_babble must be in 0..1000000, got {self.min_steps_babble}")
         if not 0 <= self.lag_ticks <= 50:
             raise ValueError(f"lag_ticks must be in 0..50, got {self.lag_ticks}")
+        if not (np.isfinite(self.context_check_s) and 0 <= self.context_check_s <= MAX_PHASE_S):
+            raise ValueError(f"context_check_s must be in [0, {MAX_PHASE_S:g}] s, got {self.context_check_s}")
         if not 0 <= self.context_share_trials <= 10_000:
             raise ValueError(f"context_share_trials must be in 0..10000, got {self.context_share_trials}")
         if self.resume and not self.checkpoint_dir:
@@ -245,6 +250,11 @@ class _Phase:
         self.closing = TrialLog()
         self.closing_s = 0.0
         self.last_act = np.zeros(N_TENDONS)
+        self.check_at_s: float | None = None  # when the condition library looks at the trial so far
+        self.check: threading.Thread | None = None  # that look, beside the control loop
+        self.proposal: EarlySwitch | None = None  # its outcome: a stored condition for the rest
+        self.switch_tick: int | None = None  # ticks of the trial (and closing) before the switch
+        self.switch_rmse = float("nan")  # mean RMSE (rad) of the last half of the part before the check
 
 
 class LearnerSession:
@@ -273,6 +283,10 @@ class LearnerSession:
         self.ticks = 0
         self.stale_ticks = 0
         self.hold_activation: np.ndarray | None = None
+        # The mid-trial look of the condition library runs in a thread of its own, so that the
+        # control loop does not wait for it (tens of ms); the in-process rig runs it inline, for
+        # runs that repeat tick for tick.
+        self.background_checks = True
 
     # ------------------------------------------------------------------ settings
     def set_config(self, config: LearnerConfig) -> None:
@@ -327,6 +341,9 @@ class LearnerSession:
         phase.closing_s = fb.end_blend_s if period_s else 0.0
         phase.kind = kind
         phase.feedback = fb.enabled
+        check = self.config.context_check_s
+        if self.config.contexts and 0 < check < duration_s:
+            phase.check_at_s = check
         self._arm(phase)
         return phase
 
@@ -387,13 +404,56 @@ class LearnerSession:
             phase.log.add(t_s, q, q, act)
             phase.last_act = act
             return act, BABBLE, 0, None
+        if phase.proposal is not None and phase.switch_tick is None:
+            self._switch(phase, elapsed)
         act, desired = phase.controller.step(elapsed, q)
         if elapsed < phase.duration_s:
             phase.log.add(t_s, q, desired[0], act)
+            if phase.check_at_s is not None and elapsed >= phase.check_at_s:
+                phase.check_at_s = None
+                self._start_check(phase)
         else:
             phase.closing.add(t_s, q, desired[0], act)
         phase.last_act = act
         return act, REFINE, self.trials_done + 1, desired
+
+    def _start_check(self, phase: _Phase) -> None:
+        """Let the condition library judge the trial so far (see ``context_check_s``).
+
+        A trial after the body changed back would otherwise run, all of it, on the maps of the
+        body it was away in: the library can only tell from a trial's record, and a whole trial
+        would be lost to the score. The look takes one pass of the maps over the pairs so far
+        (tens of ms), in a thread beside the control loop; the switch, if any, happens at the
+        first tick after it.
+        """
+        seg = phase.log.segment("trial", self.trials_done + 1)
+        stuck = phase.controller.leg_recoveries > 0
+        try:
+            phase.switch_rmse = float(np.mean(phase.log.rmse()))
+        except ValueError:
+            return
+
+        def look() -> None:
+            try:
+                X, Y = self.dataset.pairs(seg)
+            except ValueError:
+                return  # too few ticks so far to differentiate: judged after the trial as usual
+            phase.proposal = self.contexts.propose_early(self.maps, X, Y, self.dataset.free_mask(X),
+                                                         self.config.context_config(), stuck)
+
+        if not self.background_checks:
+            look()
+            return
+        phase.check = threading.Thread(target=look, name="g2p-context-check", daemon=True)
+        phase.check.start()
+
+    def _switch(self, phase: _Phase, elapsed_s: float) -> None:
+        """Run the rest of the trial (and its closing) with the proposed stored condition's maps."""
+        p = phase.proposal
+        phase.switch_tick = len(phase.log) + len(phase.closing)
+        self.maps = phase.controller.maps = self.contexts.take_early(p)
+        self.log(f"trial {self.trials_done + 1}, {elapsed_s:.2f} s in: plant changed (held-out loss "
+                 f"{p.ratio:.1f}x the usual): stored condition {p.context} runs the rest of the trial")
 
     def recorded_phase(self, mode: int, ticks, duration_s: float, kind: str = "", feedback: bool = False) -> _Phase:
         """A finished phase rebuilt from recorded ticks, for :meth:`finish_babble` / :meth:`finish_trial`.
@@ -507,6 +567,8 @@ class LearnerSession:
         Raises:
             RequestError: if the trial recorded no sample in its last half.
         """
+        if phase.check is not None:
+            phase.check.join()  # a look that ended too late to switch leaves the library as it was
         log = phase.log
         try:
             rmse = log.rmse(phase.duration_s)
@@ -518,6 +580,13 @@ class LearnerSession:
             c = phase.closing
             seg = Segment("trial", number, np.r_[seg.t_s, c.t_s], np.r_[seg.position, np.array(c.q)],
                           np.r_[seg.activation, np.array(c.activation)])
+        k = phase.switch_tick
+        if k is not None:
+            # Maps were switched mid-trial: the part before is the change's transition (a segment
+            # of its own), the rest the try of the stored condition that ran it.
+            self.dataset.append(Segment("trial", number, seg.t_s[:k], seg.position[:k], seg.activation[:k]))
+            self.contexts.pending_part(phase.switch_rmse)
+            seg = Segment("trial", number, seg.t_s[k:], seg.position[k:], seg.activation[k:])
         ctl = phase.controller
         loss, secs = self.learn_trial(seg, retrain, float(np.mean(rmse)),
                                       None if ctl is None else ctl.leg_recoveries > 0)
