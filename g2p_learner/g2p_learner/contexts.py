@@ -233,9 +233,8 @@ class ContextLibrary:
         _, ratio, changed = self._judge(maps, X, Y, mask, config, stuck_legs)
         if not changed:
             return None
-        candidates = {k: InverseMaps.from_state(copy.deepcopy(state)) for k, state in self.stored.items()}
-        best = min(candidates, key=lambda k: float(_per_leg_loss(candidates[k], X, Y, mask).sum()))
-        return EarlySwitch(best, ratio, candidates[best], copy.deepcopy(self.stored[best]), _snapshot(maps))
+        best, best_maps = self._best_stored(X, Y, mask)
+        return EarlySwitch(best, ratio, best_maps, copy.deepcopy(self.stored[best]), _snapshot(maps))
 
     def take_early(self, proposal: EarlySwitch) -> InverseMaps:
         """Make a proposal of :meth:`propose_early` the library's state; returns the maps to run with.
@@ -271,13 +270,18 @@ class ContextLibrary:
     def _try_stored(self, maps: InverseMaps, X: np.ndarray, Y: np.ndarray, mask: np.ndarray,
                     pending: list[int], rmse: float) -> tuple[InverseMaps, int]:
         """Make the stored condition that predicts X, Y best the current one, on trial; store ``maps``."""
-        candidates = {k: InverseMaps.from_state(state) for k, state in self.stored.items()}
-        best = min(candidates, key=lambda k: float(_per_leg_loss(candidates[k], X, Y, mask).sum()))
+        best, best_maps = self._best_stored(X, Y, mask)
         self.probe = {"from": self.current, "backup": copy.deepcopy(self.stored.pop(best)), "pending": pending,
                       "rmse": float(rmse)}
         self.stored[self.current] = _snapshot(maps)
         self.current = best
-        return candidates[best], best
+        return best_maps, best
+
+    def _best_stored(self, X: np.ndarray, Y: np.ndarray, mask: np.ndarray) -> tuple[int, InverseMaps]:
+        """The stored condition whose maps predict X, Y best (summed over legs), and those maps."""
+        candidates = {k: InverseMaps.from_state(copy.deepcopy(state)) for k, state in self.stored.items()}
+        best = min(candidates, key=lambda k: float(_per_leg_loss(candidates[k], X, Y, mask).sum()))
+        return best, candidates[best]
 
     def _record(self, loss: np.ndarray, rmse: float) -> None:
         self.losses[self.current].append([float(v) for v in loss])
