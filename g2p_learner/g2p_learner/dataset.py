@@ -293,7 +293,7 @@ class Dataset:
             ValueError: if the record has non-finite values or no piece long enough to
                 differentiate.
         """
-        X, Y = self._pairs(segment)
+        X, Y = self.pairs(segment)
         self.segments.append(segment)
         self._X.append(X)
         self._Y.append(Y)
@@ -306,15 +306,12 @@ class Dataset:
         old = self.lag_ticks, self.smoothing
         self.lag_ticks, self.smoothing = int(lag_ticks), smoothing
         try:
-            pairs = [self._pairs(s) for s in self.segments]
+            pairs = [self.pairs(s) for s in self.segments]
         except ValueError:
             self.lag_ticks, self.smoothing = old
             raise
         self._X = [p[0] for p in pairs]
         self._Y = [p[1] for p in pairs]
-
-    def _pairs(self, seg: Segment) -> tuple[np.ndarray, np.ndarray]:
-        return self.pairs(seg)
 
     def pairs(self, seg: Segment) -> tuple[np.ndarray, np.ndarray]:
         """The training pairs a record would give, X (4, n, 6), Y (4, n, 3), without adding it.
