@@ -200,7 +200,8 @@ class ContextLibrary:
             self.current = target
             return start, Assignment(target, new=target != probe["from"], ratio=ratio)
         if self.stored:
-            out, best = self._try_stored(maps, X, Y, mask, [seg], rmse)
+            proposal = self._propose(maps, X, Y, mask, ratio)
+            out, best = self._start_try(proposal, [seg], rmse), proposal.context
             # The trial that showed the change was run by maps of another body: a tried condition
             # that is taken back keeps it among the other conditions' data (at the share), since a
             # trial gone wrong (legs stuck, babbling free) would otherwise weigh as much as a
@@ -233,19 +234,14 @@ class ContextLibrary:
         _, ratio, changed = self._judge(maps, X, Y, mask, config, stuck_legs)
         if not changed:
             return None
-        best, best_maps = self._best_stored(X, Y, mask)
-        return EarlySwitch(best, ratio, best_maps, copy.deepcopy(self.stored[best]), _snapshot(maps))
+        return self._propose(maps, X, Y, mask, ratio)
 
     def take_early(self, proposal: EarlySwitch) -> InverseMaps:
         """Make a proposal of :meth:`propose_early` the library's state; returns the maps to run with.
 
         The session then appends the trial's part before the switch and calls :meth:`pending_part`.
         """
-        self.stored.pop(proposal.context)
-        self.probe = {"from": self.current, "backup": proposal.backup, "pending": [], "rmse": float("nan")}
-        self.stored[self.current] = proposal.snapshot
-        self.current = proposal.context
-        return proposal.maps
+        return self._start_try(proposal, [], float("nan"))
 
     def pending_part(self, rmse: float) -> None:
         """Label the segment just appended (a trial's part before a switch of :meth:`take_early`) as
@@ -267,15 +263,19 @@ class ContextLibrary:
         ratio = float("nan") if usual is None else float(np.max((loss / np.maximum(usual, 1e-12))[judged]))
         return loss, ratio, usual is not None and ratio > config.ratio
 
-    def _try_stored(self, maps: InverseMaps, X: np.ndarray, Y: np.ndarray, mask: np.ndarray,
-                    pending: list[int], rmse: float) -> tuple[InverseMaps, int]:
-        """Make the stored condition that predicts X, Y best the current one, on trial; store ``maps``."""
+    def _propose(self, maps: InverseMaps, X: np.ndarray, Y: np.ndarray, mask: np.ndarray,
+                 ratio: float) -> EarlySwitch:
+        """A try of the stored condition that predicts X, Y best, in place of ``maps`` (nothing changed yet)."""
         best, best_maps = self._best_stored(X, Y, mask)
-        self.probe = {"from": self.current, "backup": copy.deepcopy(self.stored.pop(best)), "pending": pending,
-                      "rmse": float(rmse)}
-        self.stored[self.current] = _snapshot(maps)
-        self.current = best
-        return best_maps, best
+        return EarlySwitch(best, ratio, best_maps, copy.deepcopy(self.stored[best]), _snapshot(maps))
+
+    def _start_try(self, proposal: EarlySwitch, pending: list[int], rmse: float) -> InverseMaps:
+        """Make the proposed stored condition the current one, on trial; store the maps it replaces."""
+        self.stored.pop(proposal.context)
+        self.probe = {"from": self.current, "backup": proposal.backup, "pending": pending, "rmse": float(rmse)}
+        self.stored[self.current] = proposal.snapshot
+        self.current = proposal.context
+        return proposal.maps
 
     def _best_stored(self, X: np.ndarray, Y: np.ndarray, mask: np.ndarray) -> tuple[int, InverseMaps]:
         """The stored condition whose maps predict X, Y best (summed over legs), and those maps."""
