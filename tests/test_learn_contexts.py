@@ -72,8 +72,8 @@ def test_changed_plant_starts_a_condition_and_the_old_one_comes_back_untouched()
     assert list(lib.stored) == [1]
 
 
-@pytest.mark.parametrize("tried_better", [False, True])
-def test_a_change_that_fits_no_stored_condition_starts_a_new_one(tried_better):
+def _two_conditions():
+    """A library after a change: condition 1 (gain 2) in use, condition 0 (gain 1) stored."""
     lib, maps = ContextLibrary(), _trained_maps()
     for seed in (1, 2, 3):
         maps, _ = _assign(lib, maps, seed, 1.0, rmse=0.01)
@@ -83,6 +83,12 @@ def test_a_change_that_fits_no_stored_condition_starts_a_new_one(tried_better):
     maps.fit(Xn, _plant(Xn, 2.0), epochs=20)
     for seed in (5, 6):
         maps, _ = _assign(lib, maps, seed, 2.0, rmse=0.01)
+    return lib, maps
+
+
+@pytest.mark.parametrize("tried_better", [False, True])
+def test_a_change_that_fits_no_stored_condition_starts_a_new_one(tried_better):
+    lib, maps = _two_conditions()
     X, _ = _trial(50)
     cond1 = maps.predict_batch(X)
     cond0 = InverseMaps.from_state(lib.stored[0]).predict_batch(X)
@@ -115,21 +121,6 @@ def test_a_tried_condition_that_runs_the_task_as_well_as_before_is_taken_back():
     assert lib.rmses[0] == [0.010, 0.010, 0.010, 0.014] and lib.rmses[1] == [0.010, 0.010]
 
 
-def _two_conditions():
-    """A library after a change: condition 1 (gain 2) in use, condition 0 (gain 1) stored."""
-    lib, maps = ContextLibrary(), _trained_maps()
-    lib.label()
-    for seed in (1, 2, 3):
-        maps, _ = _assign(lib, maps, seed, 1.0, rmse=0.010)
-    maps, a = _assign(lib, maps, 4, 2.0, rmse=0.030)
-    assert a.new and a.context == 1
-    Xn, _ = _trial(200, 3000)
-    maps.fit(Xn, _plant(Xn, 2.0), epochs=20)
-    for seed in (5, 6):
-        maps, _ = _assign(lib, maps, seed, 2.0, rmse=0.010)
-    return lib, maps
-
-
 def _early(lib, maps, seed, gain, config=ON):
     return lib.propose_early(maps, *_trial_pairs(seed, gain), np.ones((N_LEGS, 600), bool), config)
 
@@ -156,7 +147,7 @@ def test_a_change_seen_mid_trial_lets_a_stored_condition_run_the_rest():
     lib.pending_part(0.05)
     maps, a = _assign(lib, early, 23, 1.0, rmse=0.012)
     assert a.recognised and a.context == 0 and maps is early
-    assert lib.labels == [0, 0, 0, 0, 1, 1, 1, TRANSITION, 0]
+    assert lib.labels == [0, 0, 0, 1, 1, 1, TRANSITION, 0]
     with pytest.raises(ValueError, match="switch"):
         lib.pending_part(0.05)
 
@@ -170,7 +161,7 @@ def test_a_mid_trial_try_that_fails_starts_a_new_condition_with_the_whole_trial(
     lib.pending_part(0.05)
     maps, a = _assign(lib, early, 23, -1.0, rmse=0.2)  # a third plant: condition 0 does not fit
     assert a.new and a.context == 2
-    assert lib.labels == [0, 0, 0, 0, 1, 1, 1, 2, 2] and sorted(lib.stored) == [0, 1]
+    assert lib.labels == [0, 0, 0, 1, 1, 1, 2, 2] and sorted(lib.stored) == [0, 1]
     np.testing.assert_array_equal(InverseMaps.from_state(lib.stored[0]).predict_batch(X), cond0)  # put back
 
 
