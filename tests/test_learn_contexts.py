@@ -360,3 +360,32 @@ def test_a_leg_that_got_stuck_does_not_make_a_change():
     assert kept is maps and not (a.new or a.probe) and a.ratio < ON.ratio
     _, a = lib.assign(maps, X, Y, mask, ON)  # the same record, the leg not known to be stuck
     assert a.new
+
+
+def test_a_young_condition_gets_more_training_steps():
+    import dataclasses
+
+    from g2p_learner.dataset import Segment
+    from g2p_learner.session import LearnerConfig, LearnerSession
+
+    cfg = LearnerConfig(contexts=True, max_steps_refine=600, context_young_steps=1500, context_share_trials=2)
+    session = LearnerSession(cfg, log=lambda s: None)
+    t = np.arange(300) * 0.01
+    for i, kind in enumerate(["babble", "trial", "trial", "trial"]):
+        session.dataset.append(Segment(kind, i, t, 0.3 * np.sin(t[:, None] + np.arange(8)), np.full((300, 12), 0.1)))
+    lib = session.contexts
+    lib.labels = [0, 0, 0, 0]
+    assert session._step_cap() == 600  # one condition: nothing is young
+    lib.labels, lib.current, lib.losses, lib.rmses = [0, 0, 0, 1], 1, {0: [], 1: []}, {0: [], 1: []}
+    assert session._step_cap() == 1500  # the new condition's first trial
+    lib.labels = [0, 0, 1, 1]
+    assert session._step_cap() == 1500  # its second: still at most context_share_trials
+    lib.labels = [0, 1, 1, 1]
+    assert session._step_cap() == 600  # its third
+    lib.current = 0
+    assert session._step_cap() == 1500  # condition 0 has no trial of its own left in this stand-in
+    for changes in ({"contexts": False}, {"context_young_steps": 0}, {"max_steps_refine": 0}):
+        session.config = dataclasses.replace(cfg, **changes)
+        assert session._step_cap() == session.config.max_steps_refine
+    with pytest.raises(ValueError, match="context_young_steps"):
+        dataclasses.replace(cfg, context_young_steps=-1).validate()

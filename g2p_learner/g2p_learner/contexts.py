@@ -304,12 +304,14 @@ class ContextLibrary:
         Args:
             kinds: each segment's kind (``babble`` segments are not trials), in order.
         """
+        own = self.own_trials(kinds)
+        return share if young_trials <= 0 else share * min(1.0, young_trials / max(own, 1))
+
+    def own_trials(self, kinds: list[str]) -> int:
+        """Trial segments labelled with the current condition (``kinds``: each segment's kind, in order)."""
         if len(kinds) != len(self.labels):
             raise ValueError(f"{len(self.labels)} condition labels for {len(kinds)} segments")
-        if young_trials <= 0:
-            return share
-        own = sum(1 for kind, c in zip(kinds, self.labels, strict=True) if kind != "babble" and c == self.current)
-        return share * min(1.0, young_trials / max(own, 1))
+        return sum(1 for kind, c in zip(kinds, self.labels, strict=True) if kind != "babble" and c == self.current)
 
     def segment_factors(self, sizes: np.ndarray, base: np.ndarray, share: float,
                         shared: np.ndarray | None = None) -> np.ndarray:

@@ -83,6 +83,10 @@ class LearnerConfig:
     context_share_trials: int = field(default=5, metadata={
         "doc": "the current condition borrows context_share while it has at most this many trials, "
                "in proportion less beyond (0 = always context_share)", "dynamic": True})
+    context_young_steps: int = field(default=1500, metadata={
+        "doc": "cap on optimiser steps per retraining while the current condition is young (a library of more "
+               "than one condition, and at most context_share_trials trials of its own; 0 = max_steps_refine)",
+        "dynamic": True})
     context_check_s: float = field(default=6.0, metadata={
         "doc": "time into a trial (s) at which its first part is checked for a change; on one, a stored condition "
                "runs the rest of the trial (0 = only after each trial)", "dynamic": True})
@@ -192,6 +196,8 @@ class LearnerConfig:
             raise ValueError(f"context_check_s must be in [0, {MAX_PHASE_S:g}] s, got {self.context_check_s}")
         if not 0 <= self.context_share_trials <= 10_000:
             raise ValueError(f"context_share_trials must be in 0..10000, got {self.context_share_trials}")
+        if not 0 <= self.context_young_steps <= 1_000_000:
+            raise ValueError(f"context_young_steps must be in 0..1000000, got {self.context_young_steps}")
         if self.resume and not self.checkpoint_dir:
             raise ValueError("resume needs checkpoint_dir: the folder of the checkpoint to continue from")
         self.babble().validate()
@@ -547,7 +553,20 @@ class LearnerSession:
             return float("nan"), 0.0
         X, Y = self.dataset.arrays()
         cfg = self.config.maps()
-        return self.maps.fit(X, Y, self._weights(), epochs=cfg.epochs_refine, max_steps=cfg.max_steps_refine)
+        return self.maps.fit(X, Y, self._weights(), epochs=cfg.epochs_refine, max_steps=self._step_cap())
+
+    def _step_cap(self) -> int:
+        """Cap on the optimiser steps of this retraining (0 = none).
+
+        A condition the library has just started (after a change) gets ``context_young_steps``
+        for its first ``context_share_trials`` trials: its maps start from another body's, and
+        the usual cap moves them only part of the way to its few trials.
+        """
+        cap, young = self.config.max_steps_refine, self.config.context_young_steps
+        if not (self.config.contexts and self.contexts.count > 1 and young > 0 and cap > 0):
+            return cap
+        own = self.contexts.own_trials([seg.kind for seg in self.dataset.segments])
+        return max(cap, young) if own <= max(self.config.context_share_trials, 1) else cap
 
     def _weights(self) -> np.ndarray:
         """Training weights of all pairs: the data set's weighting, times the condition library's."""
