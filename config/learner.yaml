@@ -27,7 +27,7 @@ learner:
     context_ratio: 5.0  # held-out loss over its usual, under the maps that ran a trial, that says the plant changed (run time)
     context_share: 0.3  # weight of other conditions' data as a share of the current one's (run time)
     context_share_trials: 5  # the current condition borrows context_share while it has at most this many trials, in proportion less beyond (0 = always context_share) (run time)
-    context_young_steps: 1500  # cap on optimiser steps per retraining while the current condition is young (a library of more than one condition, and at most context_share_trials trials of its own; 0 = max_steps_refine) (run time)
+    context_young_steps: 1500  # cap on optimiser steps per retraining while the current condition is young (a library of more than one condition, and at most context_share_trials trials of its own, none with that at 0; 0 = max_steps_refine) (run time)
     context_check_s: 6.0  # time into a trial (s) at which its first part is checked for a change; on one, a stored condition runs the rest of the trial (0 = only after each trial) (run time)
     max_contexts: 4  # most plant conditions kept (run time)
     context_memory: 3  # trials whose held-out loss (and RMSE) make a condition's usual (run time)

@@ -387,5 +387,8 @@ def test_a_young_condition_gets_more_training_steps():
     for changes in ({"contexts": False}, {"context_young_steps": 0}, {"max_steps_refine": 0}):
         session.config = dataclasses.replace(cfg, **changes)
         assert session._step_cap() == session.config.max_steps_refine
+    session.config = dataclasses.replace(cfg, context_share_trials=0)  # the age rules off
+    lib.labels, lib.current = [0, 0, 0, 1], 1
+    assert session._step_cap() == 600
     with pytest.raises(ValueError, match="context_young_steps"):
         dataclasses.replace(cfg, context_young_steps=-1).validate()

@@ -85,7 +85,8 @@ class LearnerConfig:
                "in proportion less beyond (0 = always context_share)", "dynamic": True})
     context_young_steps: int = field(default=1500, metadata={
         "doc": "cap on optimiser steps per retraining while the current condition is young (a library of more "
-               "than one condition, and at most context_share_trials trials of its own; 0 = max_steps_refine)",
+               "than one condition, and at most context_share_trials trials of its own, none with that at 0; "
+               "0 = max_steps_refine)",
         "dynamic": True})
     context_check_s: float = field(default=6.0, metadata={
         "doc": "time into a trial (s) at which its first part is checked for a change; on one, a stored condition "
@@ -566,7 +567,7 @@ class LearnerSession:
         if not (self.config.contexts and self.contexts.count > 1 and young > 0 and cap > 0):
             return cap
         own = self.contexts.own_trials([seg.kind for seg in self.dataset.segments])
-        return max(cap, young) if own <= max(self.config.context_share_trials, 1) else cap
+        return max(cap, young) if own <= self.config.context_share_trials else cap
 
     def _weights(self) -> np.ndarray:
         """Training weights of all pairs: the data set's weighting, times the condition library's."""
