@@ -37,6 +37,8 @@ learner:
     hidden_activation: "tanh"  # tanh, sigmoid or relu
     output_activation: "linear"  # linear (clipped) or sigmoid
     learning_rate: 0.003  # Adam step size
+    learning_rate_refine: 0.001  # Adam step size of the retrainings after later trials (0 = learning_rate) (run time)
+    learning_rate_refine_after: 5  # trials retrained at learning_rate before learning_rate_refine takes over (run time)
     batch_size: 512  # mini-batch size
     epochs_babble: 60  # epochs of the first training
     min_steps_babble: 3000  # at least this many optimiser steps in a training after babbling (short babbling runs)

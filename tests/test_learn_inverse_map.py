@@ -58,6 +58,27 @@ def test_warm_start_continues_and_lowers_the_loss():
     assert maps.loss(X, Y) > second
 
 
+def test_a_fit_takes_its_own_step_size_and_keeps_the_adam_state():
+    X, Y = _synthetic(2000)
+    X2, Y2 = _synthetic(2000, seed=1)  # other data, so that a retraining has somewhere to go
+    moved = {}
+    for step in (0.0, 1e-7):
+        maps = InverseMaps(SMALL, seed=0)
+        maps.fit_scaler(X)
+        maps.fit(X, Y)
+        adam = maps._opt
+        before = maps.predict_batch(X2)
+        maps.fit(X2, Y2, epochs=3, step_size=step)
+        assert maps._opt is adam and adam.param_groups[0]["lr"] == (step or SMALL.learning_rate)
+        moved[step] = float(np.abs(maps.predict_batch(X2) - before).max())
+        maps.fit(X2, Y2, epochs=1)  # the next fit without one is back at learning_rate
+        assert adam.param_groups[0]["lr"] == SMALL.learning_rate
+    assert moved[1e-7] < 1e-3 < moved[0.0]
+    for bad in (-0.1, 1.0, float("nan")):
+        with pytest.raises(ValueError, match="step_size"):
+            maps.fit(X, Y, epochs=1, step_size=bad)
+
+
 def test_weights_steer_the_fit():
     X, Y = _synthetic(3000)
     Y2 = Y.copy()

@@ -70,6 +70,23 @@ def test_same_seed_same_run_other_seed_other_run():
     assert not np.array_equal(a[1], c[1])
 
 
+def test_later_trials_retrain_at_the_refinement_step_size():
+    rig = _rig(learning_rate_refine=1e-4, learning_rate_refine_after=1)
+    rig.babble(3.0, seed=1)
+    assert rig.session.maps._opt.param_groups[0]["lr"] == FAST.learning_rate
+    steps = []
+    for _ in range(3):
+        rig.refine(1, 2.0)
+        steps.append(rig.session.maps._opt.param_groups[0]["lr"])
+    assert steps == [FAST.learning_rate, 1e-4, 1e-4]  # the first trial's retraining, then the later ones
+    rig.session.config = dataclasses.replace(rig.session.config, learning_rate_refine=0.0)  # off
+    assert rig.session.refine_step_size() == FAST.learning_rate
+    for bad in ({"learning_rate_refine": -1e-3}, {"learning_rate_refine": float("inf")},
+                {"learning_rate_refine_after": -1}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            dataclasses.replace(FAST, **bad).validate()
+
+
 def test_checkpoint_round_trip_gives_the_same_predictions_and_progress(tmp_path):
     rig = _rig(checkpoint_dir=str(tmp_path / "ck"))
     rig.babble(3.0, seed=2)

@@ -178,7 +178,7 @@ class InverseMaps:
     # ------------------------------------------------------------------ training
     def fit(self, X: np.ndarray, Y: np.ndarray, weights: np.ndarray | None = None, *,
             warm_start: bool = True, epochs: int | None = None, max_steps: int = 0,
-            min_steps: int = 0) -> tuple[float, float]:
+            min_steps: int = 0, step_size: float = 0.0) -> tuple[float, float]:
         """Train on (X, Y); return (final weighted MSE over all data, seconds taken).
 
         Args:
@@ -191,9 +191,11 @@ class InverseMaps:
             max_steps: cap on mini-batch steps (0 = none).
             min_steps: at least this many mini-batch steps, rounded up to whole epochs (0 = none);
                 ``max_steps`` still caps them.
+            step_size: Adam's step size for this training (0 = ``config.learning_rate``).
 
         Raises:
-            ValueError: on mismatched shapes or when the scaler was never fitted.
+            ValueError: on mismatched shapes, a step size out of range or when the scaler was
+                never fitted.
         """
         t0 = time.perf_counter()
         torch.set_num_threads(self.config.threads)
@@ -205,6 +207,8 @@ class InverseMaps:
                              f"got {X.shape} and {Y.shape}")
         if not self.fitted_scaler:
             raise ValueError("fit_scaler(babbling inputs) must be called before the first fit")
+        if not 0 <= step_size < 1:
+            raise ValueError(f"step_size must be in [0, 1), got {step_size}")
         w = np.ones((N_LEGS, n)) if weights is None else np.asarray(weights, dtype=np.float64)
         if w.ndim == 1 and w.size == n:
             w = np.broadcast_to(w, (N_LEGS, n))
@@ -222,6 +226,8 @@ class InverseMaps:
         if self._opt is None:
             self._opt = torch.optim.Adam(list(self.params.values()), lr=self.config.learning_rate,
                                          weight_decay=self.config.weight_decay)
+        for group in self._opt.param_groups:  # the Adam state (moments) carries over; only the step changes
+            group["lr"] = step_size if step_size > 0 else self.config.learning_rate
         bs = min(self.config.batch_size, n)
         steps_per_epoch = max(1, n // bs)
         total = epochs * steps_per_epoch

@@ -105,6 +105,10 @@ class LearnerConfig:
     hidden_activation: str = field(default="tanh", metadata={"doc": "tanh, sigmoid or relu"})
     output_activation: str = field(default="linear", metadata={"doc": "linear (clipped) or sigmoid"})
     learning_rate: float = field(default=3e-3, metadata={"doc": "Adam step size"})
+    learning_rate_refine: float = field(default=1e-3, metadata={
+        "doc": "Adam step size of the retrainings after later trials (0 = learning_rate)", "dynamic": True})
+    learning_rate_refine_after: int = field(default=5, metadata={
+        "doc": "trials retrained at learning_rate before learning_rate_refine takes over", "dynamic": True})
     batch_size: int = field(default=512, metadata={"doc": "mini-batch size"})
     epochs_babble: int = field(default=60, metadata={"doc": "epochs of the first training"})
     min_steps_babble: int = field(default=3000, metadata={
@@ -160,10 +164,13 @@ class LearnerConfig:
                             self.babble_hold_max, self.babble_hold_mean, self.babble_scale)
 
     def maps(self) -> MapConfig:
-        return MapConfig(self.hidden, self.hidden_activation, self.output_activation, self.learning_rate,
-                         self.batch_size, self.epochs_babble, self.epochs_refine, self.max_steps_refine,
-                         self.weight_decay, self.train_threads, self.clip_inputs, self.clip_margin,
-                         self.clip_quantile)
+        return MapConfig(hidden=self.hidden, hidden_activation=self.hidden_activation,
+                         output_activation=self.output_activation, learning_rate=self.learning_rate,
+                         batch_size=self.batch_size,
+                         epochs_babble=self.epochs_babble, epochs_refine=self.epochs_refine,
+                         max_steps_refine=self.max_steps_refine, weight_decay=self.weight_decay,
+                         threads=self.train_threads, clip_inputs=self.clip_inputs, clip_margin=self.clip_margin,
+                         clip_quantile=self.clip_quantile)
 
     def feedback_config(self) -> FeedbackConfig:
         return FeedbackConfig(self.feedback, self.kq, self.kq_i, self.measured_position, self.measured_band,
@@ -199,6 +206,10 @@ class LearnerConfig:
             raise ValueError(f"context_share_trials must be in 0..10000, got {self.context_share_trials}")
         if not 0 <= self.context_young_steps <= 1_000_000:
             raise ValueError(f"context_young_steps must be in 0..1000000, got {self.context_young_steps}")
+        if not (np.isfinite(self.learning_rate_refine) and 0 <= self.learning_rate_refine < 1):
+            raise ValueError(f"learning_rate_refine must be in [0, 1), got {self.learning_rate_refine}")
+        if not 0 <= self.learning_rate_refine_after <= 10_000:
+            raise ValueError(f"learning_rate_refine_after must be in 0..10000, got {self.learning_rate_refine_after}")
         if self.resume and not self.checkpoint_dir:
             raise ValueError("resume needs checkpoint_dir: the folder of the checkpoint to continue from")
         self.babble().validate()
@@ -554,7 +565,19 @@ class LearnerSession:
             return float("nan"), 0.0
         X, Y = self.dataset.arrays()
         cfg = self.config.maps()
-        return self.maps.fit(X, Y, self._weights(), epochs=cfg.epochs_refine, max_steps=self._step_cap())
+        return self.maps.fit(X, Y, self._weights(), epochs=cfg.epochs_refine, max_steps=self._step_cap(),
+                             step_size=self.refine_step_size())
+
+    def refine_step_size(self) -> float:
+        """Adam's step size of the retraining after the trial just appended.
+
+        The first ``learning_rate_refine_after`` trials retrain at ``learning_rate``: the maps of a
+        short babbling run still have far to go. Later ones take ``learning_rate_refine`` (if set),
+        so that the maps settle instead of jittering at the noise of their mini-batches.
+        """
+        c = self.config
+        late = self.trials_done > c.learning_rate_refine_after
+        return c.learning_rate_refine if late and c.learning_rate_refine > 0 else c.learning_rate
 
     def _step_cap(self) -> int:
         """Cap on the optimiser steps of this retraining (0 = none).
