@@ -392,3 +392,29 @@ def test_a_young_condition_gets_more_training_steps():
     assert session._step_cap() == 600
     with pytest.raises(ValueError, match="context_young_steps"):
         dataclasses.replace(cfg, context_young_steps=-1).validate()
+
+
+def test_a_new_condition_retrains_at_the_first_step_size_until_it_has_trials_of_its_own():
+    import dataclasses
+
+    from g2p_learner.dataset import Segment
+    from g2p_learner.session import LearnerConfig, LearnerSession
+
+    cfg = LearnerConfig(contexts=True, learning_rate=3e-3, learning_rate_refine=1e-3, learning_rate_refine_after=2)
+    session = LearnerSession(cfg, log=lambda s: None)
+    t = np.arange(300) * 0.01
+    kinds = ["babble"] + ["trial"] * 5
+    for i, kind in enumerate(kinds):
+        session.dataset.append(Segment(kind, i, t, 0.3 * np.sin(t[:, None] + np.arange(8)), np.full((300, 12), 0.1)))
+    session.trials_done = 5
+    lib = session.contexts
+    lib.labels = [0] * 6
+    assert session.refine_step_size() == 1e-3  # one condition: the trials of the session count
+    lib.labels, lib.current, lib.losses, lib.rmses = [0, 0, 0, 0, 0, 1], 1, {0: [], 1: []}, {0: [], 1: []}
+    assert session.refine_step_size() == 3e-3  # a new body's first trial
+    lib.labels = [0, 0, 0, 1, 1, 1]
+    assert session.refine_step_size() == 1e-3  # its third, past learning_rate_refine_after
+    lib.current = 0
+    assert session.refine_step_size() == 3e-3  # condition 0 has two trials of its own in this stand-in
+    session.config = dataclasses.replace(cfg, contexts=False)  # the library off: the session's trials
+    assert session.refine_step_size() == 1e-3

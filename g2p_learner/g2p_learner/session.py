@@ -573,11 +573,17 @@ class LearnerSession:
 
         The first ``learning_rate_refine_after`` trials retrain at ``learning_rate``: the maps of a
         short babbling run still have far to go. Later ones take ``learning_rate_refine`` (if set),
-        so that the maps settle instead of jittering at the noise of their mini-batches.
+        so that the maps settle instead of jittering at the noise of their mini-batches. With the
+        condition library holding more than one condition, the trials counted are the current
+        condition's own: the maps of a new body start from another body's and have far to go too.
         """
         c = self.config
-        late = self.trials_done > c.learning_rate_refine_after
-        return c.learning_rate_refine if late and c.learning_rate_refine > 0 else c.learning_rate
+        if c.learning_rate_refine <= 0:
+            return c.learning_rate
+        trials = self.trials_done
+        if c.contexts and self.contexts.count > 1:
+            trials = self.contexts.own_trials([seg.kind for seg in self.dataset.segments])
+        return c.learning_rate_refine if trials > c.learning_rate_refine_after else c.learning_rate
 
     def _step_cap(self) -> int:
         """Cap on the optimiser steps of this retraining (0 = none).
