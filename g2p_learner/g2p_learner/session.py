@@ -166,9 +166,9 @@ class LearnerConfig:
     def maps(self) -> MapConfig:
         return MapConfig(hidden=self.hidden, hidden_activation=self.hidden_activation,
                          output_activation=self.output_activation, learning_rate=self.learning_rate,
-                         batch_size=self.batch_size,
-                         epochs_babble=self.epochs_babble, epochs_refine=self.epochs_refine,
-                         max_steps_refine=self.max_steps_refine, weight_decay=self.weight_decay,
+                         batch_size=self.batch_size, epochs_babble=self.epochs_babble,
+                         epochs_refine=self.epochs_refine, max_steps_refine=self.max_steps_refine,
+                         weight_decay=self.weight_decay,
                          threads=self.train_threads, clip_inputs=self.clip_inputs, clip_margin=self.clip_margin,
                          clip_quantile=self.clip_quantile)
 
@@ -580,10 +580,15 @@ class LearnerSession:
         c = self.config
         if c.learning_rate_refine <= 0:
             return c.learning_rate
-        trials = self.trials_done
-        if c.contexts and self.contexts.count > 1:
-            trials = self.contexts.own_trials([seg.kind for seg in self.dataset.segments])
+        own = self._condition_trials()
+        trials = self.trials_done if own is None else own
         return c.learning_rate_refine if trials > c.learning_rate_refine_after else c.learning_rate
+
+    def _condition_trials(self) -> int | None:
+        """The current condition's own trials while the library holds more than one (else None)."""
+        if not (self.config.contexts and self.contexts.count > 1):
+            return None
+        return self.contexts.own_trials([seg.kind for seg in self.dataset.segments])
 
     def _step_cap(self) -> int:
         """Cap on the optimiser steps of this retraining (0 = none).
@@ -593,10 +598,8 @@ class LearnerSession:
         the usual cap moves them only part of the way to its few trials.
         """
         cap, young = self.config.max_steps_refine, self.config.context_young_steps
-        if not (self.config.contexts and self.contexts.count > 1 and young > 0 and cap > 0):
-            return cap
-        own = self.contexts.own_trials([seg.kind for seg in self.dataset.segments])
-        return max(cap, young) if own <= self.config.context_share_trials else cap
+        own = self._condition_trials() if young > 0 and cap > 0 else None
+        return max(cap, young) if own is not None and own <= self.config.context_share_trials else cap
 
     def _weights(self) -> np.ndarray:
         """Training weights of all pairs: the data set's weighting, times the condition library's."""
