@@ -18,7 +18,7 @@ import os
 import shutil
 import threading
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +27,7 @@ from g2p_common.names import N_JOINTS, N_TENDONS
 from g2p_learner.babbling import BabbleConfig, BabbleSchedule
 from g2p_learner.contexts import ContextConfig, ContextLibrary, EarlySwitch
 from g2p_learner.dataset import Dataset, Segment, Smoothing, Weighting
+from g2p_learner.delay import DelayEstimate, delayed_gains, estimate_delay
 from g2p_learner.inverse_map import InverseMaps, MapConfig
 from g2p_learner.refinement import FeedbackConfig, TrialController, TrialLog
 
@@ -62,6 +63,9 @@ class LearnerConfig:
     babble_hold_mean: float = field(default=0.2, metadata={"doc": "mean hold, exponential (s)", "dynamic": True})
     # data
     lag_ticks: int = field(default=2, metadata={"doc": "activation at tick i pairs with kinematics at i+lag"})
+    delay_ticks: int = field(default=-1, metadata={
+        "doc": "command delay beyond the reference plant's (ticks; -1 = estimated from each babbling run): the "
+               "pairing lag is lag_ticks + this, and the feedback gains slow with it"})
     limit_margin: float = field(default=0.03, metadata={
         "doc": "samples with a joint this close (rad) to its babbling extremes are not trained on"})
     smooth_window: int = field(default=9, metadata={"doc": "Savitzky-Golay window (ticks, odd)"})
@@ -116,6 +120,9 @@ class LearnerConfig:
     epochs_refine: int = field(default=5, metadata={"doc": "epochs of each retraining", "dynamic": True})
     max_steps_refine: int = field(default=600, metadata={"doc": "cap on steps per retraining (0 = none)",
                                                           "dynamic": True})
+    min_steps_refine: int = field(default=0, metadata={
+        "doc": "at least this many optimiser steps per retraining, in whole epochs (short babbling runs; 0 = none)",
+        "dynamic": True})
     weight_decay: float = field(default=0.0, metadata={"doc": "Adam weight decay"})
     train_threads: int = field(default=1, metadata={"doc": "torch threads for training"})
     # refinement
@@ -198,8 +205,12 @@ class LearnerConfig:
             raise ValueError(f"limit_margin must be in [0, 0.5] rad, got {self.limit_margin}")
         if not 0 <= self.min_steps_babble <= 1_000_000:
             raise ValueError(f"min_steps_babble must be in 0..1000000, got {self.min_steps_babble}")
+        if not 0 <= self.min_steps_refine <= 1_000_000:
+            raise ValueError(f"min_steps_refine must be in 0..1000000, got {self.min_steps_refine}")
         if not 0 <= self.lag_ticks <= 50:
             raise ValueError(f"lag_ticks must be in 0..50, got {self.lag_ticks}")
+        if not -1 <= self.delay_ticks <= 50:
+            raise ValueError(f"delay_ticks must be in -1..50 (-1 = estimated from babbling), got {self.delay_ticks}")
         if not (np.isfinite(self.context_check_s) and 0 <= self.context_check_s <= MAX_PHASE_S):
             raise ValueError(f"context_check_s must be in [0, {MAX_PHASE_S:g}] s, got {self.context_check_s}")
         if not 0 <= self.context_share_trials <= 10_000:
@@ -290,7 +301,11 @@ class LearnerSession:
         config.validate()
         self.config = config
         self.log = log
-        self.dataset = Dataset(config.lag_ticks, config.smoothing(), config.limit_margin)
+        # Command delay beyond the reference plant's, in ticks: fixed by the settings, or
+        # measured from each babbling run (g2p_learner.delay).
+        self.delay_ticks = max(config.delay_ticks, 0)
+        self.delay: DelayEstimate | None = None
+        self.dataset = Dataset(self.pairing_lag, config.smoothing(), config.limit_margin)
         self.maps: InverseMaps | None = None
         self.contexts = ContextLibrary()
         self.trials_done = 0
@@ -314,6 +329,19 @@ class LearnerSession:
             self.maps.set_config(config.maps())
         self.dataset.limit_margin_rad = config.limit_margin
         self.config = config
+
+    @property
+    def pairing_lag(self) -> int:
+        """Ticks between an activation and the kinematics it is paired with (and fed ahead by)."""
+        return self.config.lag_ticks + self.delay_ticks
+
+    def feedback_config(self) -> FeedbackConfig:
+        """The trials' feedback settings, with the gains slowed for a delay beyond the reference's."""
+        fb = self.config.feedback_config()
+        if self.delay_ticks == 0:
+            return fb
+        kp, kv, ki = delayed_gains(fb.kp, fb.kv, fb.ki, self.config.lag_ticks, self.delay_ticks)
+        return replace(fb, kp=kp, kv=kv, ki=ki)
 
     @property
     def dt_s(self) -> float:
@@ -351,10 +379,10 @@ class LearnerSession:
                                "on babbling)")
         check_duration(duration_s, "trial duration")
         phase = _Phase(REFINE, float(duration_s))
-        fb = self.config.feedback_config()
+        fb = self.feedback_config()
         number = self.trials_done + 1
         recovery_babble = BabbleSchedule(N_TENDONS, self.config.babble(), self.config.seed * 1009 + number)
-        phase.controller = TrialController(self.maps, sample, fb, self.dt_s, self.config.lag_ticks * self.dt_s,
+        phase.controller = TrialController(self.maps, sample, fb, self.dt_s, self.pairing_lag * self.dt_s,
                                            float(duration_s), period_s, self.dataset.joint_ends(), recovery_babble)
         phase.closing_s = fb.end_blend_s if period_s else 0.0
         phase.kind = kind
@@ -516,6 +544,7 @@ class LearnerSession:
         Raises:
             RequestError: if the record is too short to train on.
         """
+        self._measure_delay(seg)
         try:
             n_new = self.dataset.append(seg)
         except ValueError as exc:
@@ -535,6 +564,31 @@ class LearnerSession:
         self.log(f"babbling: {len(seg)} ticks, {n_new} pairs, data set {len(self.dataset)}, "
                  f"loss {loss:.5f}, training {secs:.2f} s")
         return BabbleOutcome(n_new, len(self.dataset), loss, secs, float(seg.t_s[0]), float(seg.t_s[-1]))
+
+    def _measure_delay(self, seg: Segment) -> None:
+        """With ``delay_ticks`` -1, estimate the command delay from a babbling record; if it
+        differs from the one in use, re-pair every sample with the new lag."""
+        if self.config.delay_ticks >= 0:
+            return
+        try:
+            est = estimate_delay(seg.position, seg.activation)
+        except ValueError as exc:
+            self.log(f"babbling: command delay not estimated ({exc}); keeping {self.delay_ticks} tick(s)")
+            return
+        self.delay = est
+        if est.ticks != self.delay_ticks:
+            old = self.delay_ticks
+            self.delay_ticks = est.ticks
+            try:
+                self.dataset.set_pairing(self.pairing_lag, self.config.smoothing())
+            except ValueError as exc:
+                self.delay_ticks = old
+                self.log(f"babbling: {est.describe()}, but the data could not be re-paired ({exc}); "
+                         f"keeping {old} tick(s)")
+                return
+        fb = self.feedback_config()
+        self.log(f"babbling: {est.describe()}; pairing lag {self.pairing_lag} ticks, feedback kp {fb.kp:.0f} "
+                 f"kv {fb.kv:.1f}")
 
     def learn_trial(self, seg: Segment, retrain: bool = True, rmse: float = float("nan"),
                     stuck_legs: np.ndarray | None = None) -> tuple[float, float]:
@@ -566,7 +620,7 @@ class LearnerSession:
         X, Y = self.dataset.arrays()
         cfg = self.config.maps()
         return self.maps.fit(X, Y, self._weights(), epochs=cfg.epochs_refine, max_steps=self._step_cap(),
-                             step_size=self.refine_step_size())
+                             min_steps=self.config.min_steps_refine, step_size=self.refine_step_size())
 
     def refine_step_size(self) -> float:
         """Adam's step size of the retraining after the trial just appended.
@@ -675,6 +729,7 @@ class LearnerSession:
             # With the library on, also with one condition: its usual losses judge the next trial.
             self.contexts.save(tmp / CONTEXTS_FILE)
         progress = {"trials_done": self.trials_done, "babbles_done": self.babbles_done,
+                    "delay_ticks": self.delay_ticks,
                     "outcomes": [asdict(o) for o in self.outcomes], "config": asdict(self.config)}
         (tmp / "progress.json").write_text(json.dumps(progress, indent=1))
         shutil.rmtree(old, ignore_errors=True)
@@ -705,14 +760,17 @@ class LearnerSession:
             outcomes = [TrialOutcome(**o) for o in progress["outcomes"]]
             contexts = ContextLibrary.load(folder / CONTEXTS_FILE, len(dataset.segments))
             trials_done, babbles_done = int(progress["trials_done"]), int(progress["babbles_done"])
+            delay = self.config.delay_ticks if self.config.delay_ticks >= 0 else int(progress.get("delay_ticks", 0))
         except (KeyError, TypeError, json.JSONDecodeError) as exc:
             raise ValueError(f"checkpoint {folder} is unreadable ({exc}); remove it or point checkpoint_dir "
                              f"elsewhere") from exc
         dataset.limit_margin_rad = self.config.limit_margin
         if maps is not None:
             maps.set_config(self.config.maps())
-        if dataset.lag_ticks != self.config.lag_ticks or dataset.smoothing != self.config.smoothing():
-            dataset.set_pairing(self.config.lag_ticks, self.config.smoothing())
+        lag = self.config.lag_ticks + max(delay, 0)
+        if dataset.lag_ticks != lag or dataset.smoothing != self.config.smoothing():
+            dataset.set_pairing(lag, self.config.smoothing())
+        self.delay_ticks = max(delay, 0)
         self.dataset, self.maps, self.outcomes, self.contexts = dataset, maps, outcomes, contexts
         self.trials_done, self.babbles_done = trials_done, babbles_done
         self.log(f"resumed from {folder}: {babbles_done} babbling run(s), {trials_done} trial(s), "

@@ -1,0 +1,132 @@
+"""The command delay of the loop, measured from a babbling record.
+
+The learner knows nothing of its plant, but the delay between the activation it sends and the
+acceleration it sees matters twice: the training pairs must match each activation with the
+kinematics it caused (``lag_ticks``), and the position-error feedback of the trials turns
+unstable when the loop delay grows and its gains do not shrink (a 20 ms command delay took the
+default gains from 0.5 deg to 18 deg in the 15th trial).
+
+Babbling holds random activations for random durations, so every switch is a step input.
+Per joint, a least-squares fit of the measured acceleration (second differences of the
+encoder angles, no smoothing, which would smear the timing) on the leg's three activations at
+lags 0..K-1 (a finite impulse response), plus the pose and velocity terms that gravity and
+damping bring, gives an impulse response whose largest tap is where the acceleration follows
+the command. With the default plant (3 ms of command delay, one 10 ms tick per control step)
+that tap is lag 0; each further tick of delay moves it one lag later. The 8 joints' responses,
+each normalised to its largest tap, are averaged and their peak read off.
+
+The estimate is in whole control ticks beyond the reference (the plant the defaults were tuned
+on); :func:`delayed_gains` says how the feedback slows with it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from g2p_common.names import LEGS, N_JOINTS, N_TENDONS, leg_joint_indices, leg_tendon_indices
+
+DEFAULT_TAPS = 12  # lags fitted (ticks); longer delays than taps - 1 read as unclear
+MIN_PEAK_RATIO = 1.5  # the peak tap over the median tap below which the record says nothing clear
+
+
+@dataclass(frozen=True)
+class DelayEstimate:
+    """What a babbling record says about the command delay.
+
+    Attributes:
+        ticks: control ticks of delay beyond the reference plant's (0 when unclear).
+        profile: mean normalised impulse-response magnitude per lag (length = taps).
+        peak_ratio: the profile's peak over its median (how clear the estimate is).
+        clear: whether the peak stood out enough (``peak_ratio >= MIN_PEAK_RATIO``).
+    """
+
+    ticks: int
+    profile: np.ndarray
+    peak_ratio: float
+    clear: bool
+
+    def describe(self) -> str:
+        shape = " ".join(f"{p:.2f}" for p in self.profile[:6])
+        if not self.clear:
+            return f"no clear command delay in the babbling record (peak ratio {self.peak_ratio:.2f}; taps {shape} ...)"
+        return (f"command delay {self.ticks} tick(s) beyond the reference (peak ratio {self.peak_ratio:.2f}; "
+                f"taps {shape} ...)")
+
+
+def estimate_delay(position: np.ndarray, activation: np.ndarray, taps: int = DEFAULT_TAPS) -> DelayEstimate:
+    """Estimate the command delay from one babbling record.
+
+    Args:
+        position: (n, 8) measured joint angles (rad), one row per control tick.
+        activation: (n, 12) activations sent at those ticks.
+        taps: lags of the fitted impulse response (2..50).
+
+    Returns:
+        the estimate (ticks 0 when the record shows no clear peak).
+
+    Raises:
+        ValueError: on mismatched shapes, non-finite values, or a record too short for the fit.
+    """
+    q = np.asarray(position, dtype=np.float64)
+    a = np.asarray(activation, dtype=np.float64)
+    if not 2 <= taps <= 50:
+        raise ValueError(f"taps must be in 2..50, got {taps}")
+    if q.ndim != 2 or q.shape[1] != N_JOINTS or a.shape != (q.shape[0], N_TENDONS):
+        raise ValueError(f"expected position (n, {N_JOINTS}) and activation (n, {N_TENDONS}), "
+                         f"got {q.shape} and {a.shape}")
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(a))):
+        raise ValueError("position and activation must be finite")
+    n = q.shape[0] - 2
+    n_cols = 1 + 3 * taps + 8
+    if n < 10 * n_cols:
+        raise ValueError(f"a record of {q.shape[0]} ticks is too short to estimate the delay "
+                         f"(at least {10 * n_cols + 2} needed)")
+    acc = q[2:] - 2.0 * q[1:-1] + q[:-2]  # row i: acceleration about tick i + 1
+    vel = np.vstack([np.zeros((1, N_JOINTS)), np.diff(q, axis=0)])[:n]  # causal: known at tick i
+    responses = []
+    for leg in LEGS:
+        joints, tendons = list(leg_joint_indices(leg)), list(leg_tendon_indices(leg))
+        a_leg = a[:n, tendons]
+        cols = [np.ones((n, 1))]
+        for k in range(taps):
+            shifted = np.zeros_like(a_leg)
+            shifted[k:] = a_leg[:n - k]
+            cols.append(shifted)
+        q_leg = q[:n, joints]
+        cols += [q_leg, np.sin(q_leg), np.cos(q_leg), vel[:, joints]]
+        X = np.concatenate(cols, axis=1)
+        coef, *_ = np.linalg.lstsq(X[taps:], acc[taps:][:, joints], rcond=None)
+        for j in range(len(joints)):
+            h = np.abs(coef[1:1 + 3 * taps, j].reshape(taps, 3)).sum(axis=1)
+            if h.max() > 0:
+                responses.append(h / h.max())
+    if not responses:
+        return DelayEstimate(0, np.zeros(taps), 0.0, False)
+    profile = np.mean(responses, axis=0)
+    peak = int(np.argmax(profile))
+    ratio = float(profile[peak] / max(float(np.median(profile)), 1e-12))
+    clear = ratio >= MIN_PEAK_RATIO and peak < taps - 1
+    return DelayEstimate(peak if clear else 0, profile, ratio, clear)
+
+
+def delayed_gains(kp: float, kv: float, ki: float, lag_ticks: int, delay_ticks: int) -> tuple[float, float, float]:
+    """Feedback gains for a loop ``delay_ticks`` slower than the one ``kp, kv, ki`` were tuned on.
+
+    The loop's bandwidth is scaled by sqrt(L0 / L), where L0 = max(lag_ticks, 1) is the pairing
+    lag of the reference plant and L = L0 + delay_ticks; the damping ratio stays. So kp scales
+    by L0 / L, kv by sqrt(L0 / L) and ki by (L0 / L) ** 1.5. Measured at a 20 ms command delay
+    (2 ticks beyond the reference): kp 400 -> 200 and kv 40 -> 28 brought the 15th trial from
+    18.4 deg back to about 2.
+
+    Raises:
+        ValueError: for a negative delay.
+    """
+    if delay_ticks < 0:
+        raise ValueError(f"delay_ticks must be >= 0, got {delay_ticks}")
+    base = max(int(lag_ticks), 1)
+    r = base / (base + int(delay_ticks))
+    return kp * r, kv * float(np.sqrt(r)), ki * r ** 1.5
+
+
+__all__ = ["DEFAULT_TAPS", "MIN_PEAK_RATIO", "DelayEstimate", "delayed_gains", "estimate_delay"]
