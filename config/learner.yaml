@@ -45,7 +45,7 @@ learner:
     min_steps_babble: 3000  # at least this many optimiser steps in a training after babbling (short babbling runs)
     epochs_refine: 5  # epochs of each retraining (run time)
     max_steps_refine: 600  # cap on steps per retraining (0 = none) (run time)
-    min_steps_refine: 0  # at least this many optimiser steps per retraining, in whole epochs (short babbling runs; 0 = none) (run time)
+    min_steps_refine: 300  # at least this many optimiser steps per retraining, in whole epochs (short babbling runs; 0 = none) (run time)
     weight_decay: 0.0  # Adam weight decay
     train_threads: 1  # torch threads for training
     feedback: true  # position-error feedback in trials (run time)

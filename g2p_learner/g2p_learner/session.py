@@ -120,7 +120,7 @@ class LearnerConfig:
     epochs_refine: int = field(default=5, metadata={"doc": "epochs of each retraining", "dynamic": True})
     max_steps_refine: int = field(default=600, metadata={"doc": "cap on steps per retraining (0 = none)",
                                                           "dynamic": True})
-    min_steps_refine: int = field(default=0, metadata={
+    min_steps_refine: int = field(default=300, metadata={
         "doc": "at least this many optimiser steps per retraining, in whole epochs (short babbling runs; 0 = none)",
         "dynamic": True})
     weight_decay: float = field(default=0.0, metadata={"doc": "Adam weight decay"})
