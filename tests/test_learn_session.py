@@ -87,6 +87,31 @@ def test_later_trials_retrain_at_the_refinement_step_size():
             dataclasses.replace(FAST, **bad).validate()
 
 
+def _adam_steps(maps) -> int:
+    return int(next(iter(maps._opt.state.values()))["step"])
+
+
+def test_a_retraining_on_little_data_takes_at_least_min_steps_refine():
+    counts = {}
+    for floor in (0, 40, 45):
+        rig = _rig(min_steps_refine=floor, min_steps_babble=0, batch_size=256)
+        rig.babble(3.0, seed=1)
+        before = _adam_steps(rig.session.maps)
+        rig.refine(1, 2.0)  # a few hundred pairs: a step or two of 256 per epoch, epochs_refine 1
+        counts[floor] = _adam_steps(rig.session.maps) - before
+        per_epoch = len(rig.session.dataset) // 256
+    assert per_epoch >= 1 and counts[0] == per_epoch  # epochs_refine 1
+    assert counts[40] == -(-40 // per_epoch) * per_epoch and counts[45] == -(-45 // per_epoch) * per_epoch
+    assert counts[45] >= 45  # in whole epochs
+    capped = _rig(min_steps_refine=40, max_steps_refine=10, min_steps_babble=0, batch_size=256)
+    capped.babble(3.0, seed=1)
+    before = _adam_steps(capped.session.maps)
+    capped.refine(1, 2.0)
+    assert _adam_steps(capped.session.maps) - before == 10  # max_steps_refine still caps
+    with pytest.raises(ValueError, match="min_steps_refine"):
+        dataclasses.replace(FAST, min_steps_refine=-1).validate()
+
+
 def test_checkpoint_round_trip_gives_the_same_predictions_and_progress(tmp_path):
     rig = _rig(checkpoint_dir=str(tmp_path / "ck"))
     rig.babble(3.0, seed=2)
