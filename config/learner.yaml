@@ -16,7 +16,7 @@ learner:
     babble_hold_max: 0.5  # longest hold (s) (run time)
     babble_hold_mean: 0.2  # mean hold, exponential (s) (run time)
     lag_ticks: 2  # activation at tick i pairs with kinematics at i+lag
-    delay_ticks: -1  # command delay beyond the reference plant's (ticks; -1 = estimated from each babbling run): the pairing lag is lag_ticks + this, and the feedback gains slow with it
+    delay_ticks: -1  # command delay beyond the reference plant's (ticks; -1 = estimated from each babbling run): the feedback gains slow with it
     limit_margin: 0.03  # samples with a joint this close (rad) to its babbling extremes are not trained on
     smooth_window: 9  # Savitzky-Golay window (ticks, odd)
     smooth_order: 3  # Savitzky-Golay polynomial order

@@ -91,19 +91,20 @@ def test_the_learner_measures_a_long_command_delay_and_follows_it(tmp_path):
     rig.babble(60.0, seed=1)
     s = rig.session
     assert s.delay is not None and s.delay.clear
-    assert s.delay_ticks == 2 and s.pairing_lag == QUICK.lag_ticks + 2 and s.dataset.lag_ticks == s.pairing_lag
+    assert s.delay_ticks == 2 and s.dataset.lag_ticks == QUICK.lag_ticks  # the pairing stays
     fb = s.feedback_config()
     assert fb.kp == pytest.approx(QUICK.kp / 2) and fb.kv == pytest.approx(QUICK.kv / np.sqrt(2))
-    assert any("command delay 2 tick(s)" in m and "pairing lag 4" in m for m in lines)
+    assert any("command delay 2 tick(s)" in m and "kp 200 kv 28.3" in m for m in lines)
     out = rig.refine(1, 2.0)  # a trial runs with them
     assert np.all(np.isfinite(out[0].rmse))
-    # kept by a checkpoint: a resumed learner pairs and feeds back as the one that measured it
+    # kept by a checkpoint: a resumed learner feeds back as the one that measured it
     s.save_checkpoint(tmp_path / "ck")
     back = LearnerSession(QUICK, log=lambda m: None)
     back.load_checkpoint(tmp_path / "ck")
-    assert back.delay_ticks == 2 and back.dataset.lag_ticks == 4
-    assert back.feedback_config().kp == pytest.approx(fb.kp)
-    np.testing.assert_array_equal(back.dataset.arrays()[0], s.dataset.arrays()[0])
+    assert back.delay_ticks == 2 and back.feedback_config() == fb
+    fixed = LearnerSession(dataclasses.replace(QUICK, delay_ticks=1), log=lambda m: None)
+    fixed.load_checkpoint(tmp_path / "ck")  # a fixed setting wins over the stored estimate
+    assert fixed.delay_ticks == 1
 
 
 def test_the_default_plant_reads_as_the_reference_and_a_fixed_delay_is_not_measured():
@@ -113,7 +114,8 @@ def test_the_default_plant_reads_as_the_reference_and_a_fixed_delay_is_not_measu
     fixed = _babbled(0.02, 8.0, delay_ticks=0).session
     assert fixed.delay is None and fixed.delay_ticks == 0 and fixed.dataset.lag_ticks == QUICK.lag_ticks
     three = _babbled(0.003, 8.0, delay_ticks=3).session
-    assert three.delay is None and three.pairing_lag == QUICK.lag_ticks + 3
+    assert three.delay is None and three.delay_ticks == 3
+    assert three.feedback_config().kp == pytest.approx(QUICK.kp * 2 / 5)
 
 
 def test_a_record_too_short_to_measure_keeps_the_delay_in_use():

@@ -1,10 +1,10 @@
 """The command delay of the loop, measured from a babbling record.
 
 The learner knows nothing of its plant, but the delay between the activation it sends and the
-acceleration it sees matters twice: the training pairs must match each activation with the
-kinematics it caused (``lag_ticks``), and the position-error feedback of the trials turns
-unstable when the loop delay grows and its gains do not shrink (a 20 ms command delay took the
-default gains from 0.5 deg to 18 deg in the 15th trial).
+acceleration it sees matters to the position-error feedback of the trials: it turns unstable when
+the loop delay grows and its gains do not shrink (a 20 ms command delay took the default gains
+from 0.5 deg to 17-18 deg in the 15th trial). The training pairs keep their ``lag_ticks``: moving
+it with the delay was measured and is worse (g2p_learner/README_learner.md).
 
 Babbling holds random activations for random durations, so every switch is a step input.
 Per joint, a least-squares fit of the measured acceleration (second differences of the
@@ -115,9 +115,9 @@ def delayed_gains(kp: float, kv: float, ki: float, lag_ticks: int, delay_ticks: 
 
     The loop's bandwidth is scaled by sqrt(L0 / L), where L0 = max(lag_ticks, 1) is the pairing
     lag of the reference plant and L = L0 + delay_ticks; the damping ratio stays. So kp scales
-    by L0 / L, kv by sqrt(L0 / L) and ki by (L0 / L) ** 1.5. Measured at a 20 ms command delay
-    (2 ticks beyond the reference): kp 400 -> 200 and kv 40 -> 28 brought the 15th trial from
-    18.4 deg back to about 2.
+    by L0 / L, kv by sqrt(L0 / L) and ki by (L0 / L) ** 1.5. Measured in-process (seed 2): at 10
+    ms (1 tick beyond the reference) kp 267, kv 32.7 give 0.54 deg in the 15th trial against 2.11
+    with kp 400, kv 40; at 20 ms (2 ticks) kp 200, kv 28.3 give 0.97 against 16.7.
 
     Raises:
         ValueError: for a negative delay.

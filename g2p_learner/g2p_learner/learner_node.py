@@ -243,8 +243,8 @@ class LearnerNode(Node):
             response.train_loss = out.train_loss
             response.message = (f"{out.samples} pairs from {out.end_s - out.start_s:.1f} s of babbling; "
                                 f"data set {out.dataset_size}; training loss {out.train_loss:.5f} in "
-                                f"{out.train_seconds:.2f} s; pairing lag {self.session.pairing_lag} ticks "
-                                f"(command delay {self.session.delay_ticks} beyond the reference)")
+                                f"{out.train_seconds:.2f} s; command delay {self.session.delay_ticks} tick(s) "
+                                f"beyond the reference")
         except RequestError as exc:
             response.success, response.message = False, str(exc)
         finally:

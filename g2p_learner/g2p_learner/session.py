@@ -65,7 +65,7 @@ class LearnerConfig:
     lag_ticks: int = field(default=2, metadata={"doc": "activation at tick i pairs with kinematics at i+lag"})
     delay_ticks: int = field(default=-1, metadata={
         "doc": "command delay beyond the reference plant's (ticks; -1 = estimated from each babbling run): the "
-               "pairing lag is lag_ticks + this, and the feedback gains slow with it"})
+               "feedback gains slow with it"})
     limit_margin: float = field(default=0.03, metadata={
         "doc": "samples with a joint this close (rad) to its babbling extremes are not trained on"})
     smooth_window: int = field(default=9, metadata={"doc": "Savitzky-Golay window (ticks, odd)"})
@@ -305,7 +305,7 @@ class LearnerSession:
         # measured from each babbling run (g2p_learner.delay).
         self.delay_ticks = max(config.delay_ticks, 0)
         self.delay: DelayEstimate | None = None
-        self.dataset = Dataset(self.pairing_lag, config.smoothing(), config.limit_margin)
+        self.dataset = Dataset(config.lag_ticks, config.smoothing(), config.limit_margin)
         self.maps: InverseMaps | None = None
         self.contexts = ContextLibrary()
         self.trials_done = 0
@@ -329,11 +329,6 @@ class LearnerSession:
             self.maps.set_config(config.maps())
         self.dataset.limit_margin_rad = config.limit_margin
         self.config = config
-
-    @property
-    def pairing_lag(self) -> int:
-        """Ticks between an activation and the kinematics it is paired with (and fed ahead by)."""
-        return self.config.lag_ticks + self.delay_ticks
 
     def feedback_config(self) -> FeedbackConfig:
         """The trials' feedback settings, with the gains slowed for a delay beyond the reference's."""
@@ -382,7 +377,7 @@ class LearnerSession:
         fb = self.feedback_config()
         number = self.trials_done + 1
         recovery_babble = BabbleSchedule(N_TENDONS, self.config.babble(), self.config.seed * 1009 + number)
-        phase.controller = TrialController(self.maps, sample, fb, self.dt_s, self.pairing_lag * self.dt_s,
+        phase.controller = TrialController(self.maps, sample, fb, self.dt_s, self.config.lag_ticks * self.dt_s,
                                            float(duration_s), period_s, self.dataset.joint_ends(), recovery_babble)
         phase.closing_s = fb.end_blend_s if period_s else 0.0
         phase.kind = kind
@@ -566,8 +561,8 @@ class LearnerSession:
         return BabbleOutcome(n_new, len(self.dataset), loss, secs, float(seg.t_s[0]), float(seg.t_s[-1]))
 
     def _measure_delay(self, seg: Segment) -> None:
-        """With ``delay_ticks`` -1, estimate the command delay from a babbling record; if it
-        differs from the one in use, re-pair every sample with the new lag."""
+        """With ``delay_ticks`` -1, estimate the command delay from a babbling record (the
+        feedback gains of the next trials follow it)."""
         if self.config.delay_ticks >= 0:
             return
         try:
@@ -575,20 +570,9 @@ class LearnerSession:
         except ValueError as exc:
             self.log(f"babbling: command delay not estimated ({exc}); keeping {self.delay_ticks} tick(s)")
             return
-        self.delay = est
-        if est.ticks != self.delay_ticks:
-            old = self.delay_ticks
-            self.delay_ticks = est.ticks
-            try:
-                self.dataset.set_pairing(self.pairing_lag, self.config.smoothing())
-            except ValueError as exc:
-                self.delay_ticks = old
-                self.log(f"babbling: {est.describe()}, but the data could not be re-paired ({exc}); "
-                         f"keeping {old} tick(s)")
-                return
+        self.delay, self.delay_ticks = est, est.ticks
         fb = self.feedback_config()
-        self.log(f"babbling: {est.describe()}; pairing lag {self.pairing_lag} ticks, feedback kp {fb.kp:.0f} "
-                 f"kv {fb.kv:.1f}")
+        self.log(f"babbling: {est.describe()}; feedback kp {fb.kp:.0f} kv {fb.kv:.1f}")
 
     def learn_trial(self, seg: Segment, retrain: bool = True, rmse: float = float("nan"),
                     stuck_legs: np.ndarray | None = None) -> tuple[float, float]:
@@ -767,9 +751,8 @@ class LearnerSession:
         dataset.limit_margin_rad = self.config.limit_margin
         if maps is not None:
             maps.set_config(self.config.maps())
-        lag = self.config.lag_ticks + max(delay, 0)
-        if dataset.lag_ticks != lag or dataset.smoothing != self.config.smoothing():
-            dataset.set_pairing(lag, self.config.smoothing())
+        if dataset.lag_ticks != self.config.lag_ticks or dataset.smoothing != self.config.smoothing():
+            dataset.set_pairing(self.config.lag_ticks, self.config.smoothing())
         self.delay_ticks = max(delay, 0)
         self.dataset, self.maps, self.outcomes, self.contexts = dataset, maps, outcomes, contexts
         self.trials_done, self.babbles_done = trials_done, babbles_done
