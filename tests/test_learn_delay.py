@@ -66,10 +66,9 @@ def test_bad_records_are_refused_with_the_reason():
 
 def test_the_gains_slow_with_the_delay():
     assert delayed_gains(400.0, 40.0, 10.0, 2, 0) == (400.0, 40.0, 10.0)
-    kp, kv, ki = delayed_gains(400.0, 40.0, 8.0, 2, 2)
-    assert kp == pytest.approx(200.0) and kv == pytest.approx(40.0 / np.sqrt(2)) and ki == pytest.approx(8.0 / 2 ** 1.5)
-    # the damping ratio kv / (2 sqrt(kp)) stays
-    assert kv / (2 * np.sqrt(kp)) == pytest.approx(40.0 / (2 * np.sqrt(400.0)))
+    assert delayed_gains(400.0, 40.0, 8.0, 2, 2) == (200.0, 20.0, 4.0)
+    kp, kv, _ = delayed_gains(400.0, 40.0, 0.0, 2, 1)
+    assert kp == pytest.approx(800.0 / 3) and kv == pytest.approx(80.0 / 3)
     assert delayed_gains(400.0, 40.0, 0.0, 0, 1)[0] == pytest.approx(200.0)  # plain pairing counts as one tick
     with pytest.raises(ValueError, match="delay_ticks"):
         delayed_gains(400.0, 40.0, 0.0, 2, -1)
@@ -93,8 +92,8 @@ def test_the_learner_measures_a_long_command_delay_and_follows_it(tmp_path):
     assert s.delay is not None and s.delay.clear
     assert s.delay_ticks == 2 and s.dataset.lag_ticks == QUICK.lag_ticks  # the pairing stays
     fb = s.feedback_config()
-    assert fb.kp == pytest.approx(QUICK.kp / 2) and fb.kv == pytest.approx(QUICK.kv / np.sqrt(2))
-    assert any("command delay 2 tick(s)" in m and "kp 200 kv 28.3" in m for m in lines)
+    assert fb.kp == pytest.approx(QUICK.kp / 2) and fb.kv == pytest.approx(QUICK.kv / 2)
+    assert any("command delay 2 tick(s)" in m and "kp 200 kv 20.0" in m for m in lines)
     out = rig.refine(1, 2.0)  # a trial runs with them
     assert np.all(np.isfinite(out[0].rmse))
     # kept by a checkpoint: a resumed learner feeds back as the one that measured it

@@ -113,11 +113,13 @@ def estimate_delay(position: np.ndarray, activation: np.ndarray, taps: int = DEF
 def delayed_gains(kp: float, kv: float, ki: float, lag_ticks: int, delay_ticks: int) -> tuple[float, float, float]:
     """Feedback gains for a loop ``delay_ticks`` slower than the one ``kp, kv, ki`` were tuned on.
 
-    The loop's bandwidth is scaled by sqrt(L0 / L), where L0 = max(lag_ticks, 1) is the pairing
-    lag of the reference plant and L = L0 + delay_ticks; the damping ratio stays. So kp scales
-    by L0 / L, kv by sqrt(L0 / L) and ki by (L0 / L) ** 1.5. Measured in-process (seed 2): at 10
-    ms (1 tick beyond the reference) kp 267, kv 32.7 give 0.54 deg in the 15th trial against 2.11
-    with kp 400, kv 40; at 20 ms (2 ticks) kp 200, kv 28.3 give 0.97 against 16.7.
+    Every gain is scaled by L0 / L, where L0 = max(lag_ticks, 1) is the pairing lag of the
+    reference plant and L = L0 + delay_ticks: the loop's bandwidth falls by sqrt(L0 / L), and so
+    does its damping ratio, since the velocity error (filtered, and as late as the rest) is the
+    part of the feedback that loses most with the delay. Measured in-process, trial 15 in deg: at
+    20 ms (2 ticks beyond the reference; seeds 1 / 2) kp 200, kv 20 give 0.97 / 0.71 against
+    1.02 / 0.90 with kv 28.3 (the damping ratio kept) and 16.7 (seed 2) with kp 400, kv 40; at
+    10 ms (seed 2) kp 267, kv 26.7 give 0.57 against 2.11.
 
     Raises:
         ValueError: for a negative delay.
@@ -126,7 +128,7 @@ def delayed_gains(kp: float, kv: float, ki: float, lag_ticks: int, delay_ticks: 
         raise ValueError(f"delay_ticks must be >= 0, got {delay_ticks}")
     base = max(int(lag_ticks), 1)
     r = base / (base + int(delay_ticks))
-    return kp * r, kv * float(np.sqrt(r)), ki * r ** 1.5
+    return kp * r, kv * r, ki * r
 
 
 __all__ = ["DEFAULT_TAPS", "MIN_PEAK_RATIO", "DelayEstimate", "delayed_gains", "estimate_delay"]
