@@ -5,6 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from g2p_learner.dataset import Segment
 from g2p_learner.delay import MIN_PEAK_RATIO, delayed_gains, estimate_delay
 from g2p_learner.pipeline import InProcessRig
 from g2p_learner.session import LearnerConfig, LearnerSession
@@ -115,6 +116,19 @@ def test_the_default_plant_reads_as_the_reference_and_a_fixed_delay_is_not_measu
     three = _babbled(0.003, 8.0, delay_ticks=3).session
     assert three.delay is None and three.delay_ticks == 3
     assert three.feedback_config().kp == pytest.approx(QUICK.kp * 2 / 5)
+
+
+def test_a_record_without_a_clear_delay_keeps_the_delay_in_use():
+    rng = np.random.default_rng(3)
+    n = 3000
+    q = 0.3 * np.sin(np.cumsum(rng.normal(0, 0.02, (n, 8)), axis=0))  # wandering, unrelated to the activations
+    _, a = _synthetic_babble(0, n=n, seed=4)
+    lines = []
+    s = LearnerSession(QUICK, log=lines.append)
+    s.delay_ticks = 2  # as an earlier babbling run measured it
+    s.learn_babble(Segment("babble", 0, 0.01 * np.arange(n), q, a))
+    assert s.delay is not None and not s.delay.clear and s.delay_ticks == 2
+    assert any("no clear command delay" in m and "keeping 2 tick(s)" in m for m in lines)
 
 
 def test_a_record_too_short_to_measure_keeps_the_delay_in_use():

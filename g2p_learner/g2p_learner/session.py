@@ -570,7 +570,11 @@ class LearnerSession:
         except ValueError as exc:
             self.log(f"babbling: command delay not estimated ({exc}); keeping {self.delay_ticks} tick(s)")
             return
-        self.delay, self.delay_ticks = est, est.ticks
+        self.delay = est
+        if not est.clear:
+            self.log(f"babbling: {est.describe()}; keeping {self.delay_ticks} tick(s)")
+            return
+        self.delay_ticks = est.ticks
         fb = self.feedback_config()
         self.log(f"babbling: {est.describe()}; feedback kp {fb.kp:.0f} kv {fb.kv:.1f}")
 
