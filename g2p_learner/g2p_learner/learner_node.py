@@ -241,10 +241,11 @@ class LearnerNode(Node):
             response.success = True
             response.samples = out.samples
             response.train_loss = out.train_loss
+            # The message ends with the training time ("in 6.77 s"), which callers read.
             response.message = (f"{out.samples} pairs from {out.end_s - out.start_s:.1f} s of babbling; "
+                                f"command delay {self.session.delay_ticks} tick(s) beyond the reference; "
                                 f"data set {out.dataset_size}; training loss {out.train_loss:.5f} in "
-                                f"{out.train_seconds:.2f} s; command delay {self.session.delay_ticks} tick(s) "
-                                f"beyond the reference")
+                                f"{out.train_seconds:.2f} s")
         except RequestError as exc:
             response.success, response.message = False, str(exc)
         finally:
