@@ -41,6 +41,18 @@ def test_the_delay_of_synthetic_legs_is_found(delay):
     assert est.peak_ratio >= MIN_PEAK_RATIO and "tick" in est.describe()
 
 
+def test_rows_across_a_gap_in_the_record_are_left_out():
+    q, a = _synthetic_babble(2)
+    t = 0.01 * np.arange(len(q))
+    for start in range(400, len(q), 400):  # ticks lost: 1 s missing, and the legs elsewhere after it
+        t[start:] += 1.0
+        q[start:] += 5.0
+    assert estimate_delay(q, a, t_s=t).ticks == 2
+    assert estimate_delay(q, a).ticks != 2  # the jumps, read as accelerations, swamp the fit
+    with pytest.raises(ValueError, match="tick times"):
+        estimate_delay(q, a, t_s=t[:-1])
+
+
 def test_motion_unrelated_to_the_activations_gives_no_clear_delay():
     rng = np.random.default_rng(3)
     q = np.cumsum(np.cumsum(rng.normal(0, 1e-4, (6000, 8)), axis=0), axis=0) * 1e-3

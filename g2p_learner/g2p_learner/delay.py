@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from g2p_common.names import LEGS, N_JOINTS, N_TENDONS, leg_joint_indices, leg_tendon_indices
+from g2p_learner.dataset import split_at_gaps
 
 DEFAULT_TAPS = 12  # lags fitted (ticks); longer delays than taps - 1 read as unclear
 MIN_PEAK_RATIO = 1.5  # the peak tap over the median tap below which the record says nothing clear
@@ -54,13 +55,16 @@ class DelayEstimate:
                 f"taps {shape} ...)")
 
 
-def estimate_delay(position: np.ndarray, activation: np.ndarray, taps: int = DEFAULT_TAPS) -> DelayEstimate:
+def estimate_delay(position: np.ndarray, activation: np.ndarray, taps: int = DEFAULT_TAPS,
+                   t_s: np.ndarray | None = None) -> DelayEstimate:
     """Estimate the command delay from one babbling record.
 
     Args:
         position: (n, 8) measured joint angles (rad), one row per control tick.
         activation: (n, 12) activations sent at those ticks.
         taps: lags of the fitted impulse response (2..50).
+        t_s: (n,) tick times (s); where given, rows whose lags or differences reach across a
+            gap in the record (:func:`g2p_learner.dataset.split_at_gaps`) are left out of the fit.
 
     Returns:
         the estimate (ticks 0 when the record shows no clear peak).
@@ -82,6 +86,16 @@ def estimate_delay(position: np.ndarray, activation: np.ndarray, taps: int = DEF
     if n < 10 * n_cols:
         raise ValueError(f"a record of {q.shape[0]} ticks is too short to estimate the delay "
                          f"(at least {10 * n_cols + 2} needed)")
+    use = np.arange(n) >= taps  # rows whose lags all lie in the record
+    if t_s is not None:
+        t = np.asarray(t_s, dtype=np.float64).reshape(-1)
+        if t.size != q.shape[0]:
+            raise ValueError(f"expected {q.shape[0]} tick times, got {t.size}")
+        piece = np.zeros(t.size, dtype=np.int64)
+        for k, (start, _) in enumerate(split_at_gaps(t)):
+            piece[start:] = k
+        rows = np.arange(n)
+        use &= piece[np.maximum(rows - taps + 1, 0)] == piece[rows + 2]  # lags and differences in one piece
     acc = q[2:] - 2.0 * q[1:-1] + q[:-2]  # row i: acceleration about tick i + 1
     vel = np.vstack([np.zeros((1, N_JOINTS)), np.diff(q, axis=0)])[:n]  # causal: known at tick i
     responses = []
@@ -96,7 +110,7 @@ def estimate_delay(position: np.ndarray, activation: np.ndarray, taps: int = DEF
         q_leg = q[:n, joints]
         cols += [q_leg, np.sin(q_leg), np.cos(q_leg), vel[:, joints]]
         X = np.concatenate(cols, axis=1)
-        coef, *_ = np.linalg.lstsq(X[taps:], acc[taps:][:, joints], rcond=None)
+        coef, *_ = np.linalg.lstsq(X[use], acc[use][:, joints], rcond=None)
         for j in range(len(joints)):
             h = np.abs(coef[1:1 + 3 * taps, j].reshape(taps, 3)).sum(axis=1)
             if h.max() > 0:

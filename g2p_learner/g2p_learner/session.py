@@ -566,7 +566,7 @@ class LearnerSession:
         if self.config.delay_ticks >= 0:
             return
         try:
-            est = estimate_delay(seg.position, seg.activation)
+            est = estimate_delay(seg.position, seg.activation, t_s=seg.t_s)
         except ValueError as exc:
             self.log(f"babbling: command delay not estimated ({exc}); keeping {self.delay_ticks} tick(s)")
             return
