@@ -34,12 +34,17 @@ learner:
     context_memory: 3  # trials whose held-out loss (and RMSE) make a condition's usual (run time)
     context_rmse_ratio: 1.5  # a stored condition tried after a change is taken back within this times its usual RMSE (run time)
     context_keep_babble: true  # babbling keeps its weight in every condition (not part of the other conditions' share) (run time)
+    task_memory_gain: 0.25  # trial-to-trial memory of the task (g2p_learner.task_memory): share of a trial's feedback term, by phase of the cycle, added to the maps' acceleration input of the next trials (0 = off) (run time)
+    task_memory_after: 5  # task memory: used and learned only after this many trials (while the maps still change fast it would count twice what they learn) (run time)
+    task_memory_lead: 2  # task memory: the feedback of tick i goes to the feedforward of tick i - lead (run time)
+    task_memory_smooth: 0.03  # task memory: Gaussian smoothing over the phase (s) (run time)
     hidden: 64  # hidden neurons per leg map
     hidden_activation: "tanh"  # tanh, sigmoid or relu
     output_activation: "linear"  # linear (clipped) or sigmoid
     learning_rate: 0.003  # Adam step size
     learning_rate_refine: 0.001  # Adam step size of the retrainings after later trials (0 = learning_rate) (run time)
     learning_rate_refine_after: 5  # trials retrained at learning_rate before learning_rate_refine takes over (run time)
+    context_learning_rate_after: 0  # with the condition library holding more than one condition: trials of the current condition retrained at learning_rate before learning_rate_refine takes over (run time)
     batch_size: 512  # mini-batch size
     epochs_babble: 60  # epochs of the first training
     min_steps_babble: 3000  # at least this many optimiser steps in a training after babbling (short babbling runs)

@@ -37,6 +37,8 @@ from g2p_learner.inverse_map import InverseMaps
 
 _JOINT_IDX = np.array([leg_joint_indices(leg) for leg in LEGS])  # (4, 2)
 _TENDON_IDX = np.array([leg_tendon_indices(leg) for leg in LEGS])  # (4, 3)
+_LEG_OF_JOINT = np.empty(N_JOINTS, dtype=np.int64)
+_LEG_OF_JOINT[_JOINT_IDX.ravel()] = np.repeat(np.arange(len(LEGS)), _JOINT_IDX.shape[1])
 
 
 @dataclass(frozen=True)
@@ -168,7 +170,7 @@ class TrialController:
 
     def __init__(self, maps: InverseMaps, sample, feedback: FeedbackConfig, dt_s: float, lead_s: float,
                  duration_s: float = float("inf"), period_s: float | None = None,
-                 joint_ends: np.ndarray | None = None, babble=None) -> None:
+                 joint_ends: np.ndarray | None = None, babble=None, feedforward=None) -> None:
         feedback.validate()
         self.maps = maps
         self.sample = sample
@@ -201,6 +203,12 @@ class TrialController:
         self.recoveries = 0
         self.recovery_s = 0.0  # robot time legs spent babbling in recoveries, summed over legs
         self.leg_recoveries = np.zeros(N_LEGS, dtype=np.int64)  # recoveries per leg
+        # Task memory (g2p_learner.task_memory): a feedforward on the acceleration input by phase,
+        # and the trace of the feedback term it learns from.
+        self.feedforward = feedforward if feedback.enabled else None
+        self.trace_t: list[float] = []
+        self.trace_fb: list[np.ndarray] = []
+        self.trace_ok: list[np.ndarray] = []
 
     def reference(self, t_s: float, task: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -270,7 +278,18 @@ class TrialController:
                 q_in = ahead[0] + np.clip(q_meas - ref_now[0], -band, band)
             q_in = q_in + self.fb.kq * e + self.fb.kq_i * self._integral
             v_in += self.fb.kp_vel * e
-            a_in += self._gain * (self.fb.kv * ev + self.fb.kp * e + self.fb.ki * self._integral)
+            a_fb = self._gain * (self.fb.kv * ev + self.fb.kp * e + self.fb.ki * self._integral)
+            a_in += a_fb
+            if self.feedforward is not None:
+                # Faded in with each joint's start blend (and again after a recovery of its leg).
+                T = self.fb.start_blend_s
+                s = np.clip((t_s - self._blend_t0) / T, 0.0, 1.0) if T > 0 else np.ones(N_JOINTS)
+                a_in += s**3 * (10.0 - 15.0 * s + 6.0 * s * s) * self.feedforward.at(t_s)
+                if t_s < self.duration_s:
+                    free = np.isnan(self._recover_t0)[_LEG_OF_JOINT] & (np.abs(e) < self.fb.stuck_error)
+                    self.trace_t.append(t_s)
+                    self.trace_fb.append(a_fb)
+                    self.trace_ok.append((s >= 1.0) & free)
         x = map_inputs(q_in, v_in, a_in)
         assert x.shape == (N_LEGS, N_INPUTS)
         per_leg = self.maps.predict(x)

@@ -13,6 +13,7 @@ class, so what is tuned in-process is what runs over the graph.
 """
 from __future__ import annotations
 
+import copy
 import json
 import os
 import shutil
@@ -29,7 +30,8 @@ from g2p_learner.contexts import ContextConfig, ContextLibrary, EarlySwitch
 from g2p_learner.dataset import Dataset, Segment, Smoothing, Weighting
 from g2p_learner.delay import DelayEstimate, delayed_gains, estimate_delay
 from g2p_learner.inverse_map import InverseMaps, MapConfig
-from g2p_learner.refinement import FeedbackConfig, TrialController, TrialLog
+from g2p_learner.refinement import _LEG_OF_JOINT, FeedbackConfig, TrialController, TrialLog
+from g2p_learner.task_memory import Feedforward, MemoryConfig, load_memory, save_memory
 
 IDLE, BABBLE, REFINE = 0, 1, 2  # the Activation message's mode constants
 MAX_PHASE_S = 3600.0
@@ -37,6 +39,7 @@ MAX_PHASE_S = 3600.0
 MAX_TRIALS = 1000
 CHECKPOINT_FILES = ("maps.pt", "dataset.npz", "progress.json")
 CONTEXTS_FILE = "contexts.pt"  # the condition library (older checkpoints have none: one condition)
+MEMORY_FILE = "task_memory.npz"  # the task memory per condition (none when it is off or empty)
 
 
 class RequestError(ValueError):
@@ -104,6 +107,17 @@ class LearnerConfig:
     context_keep_babble: bool = field(default=True, metadata={
         "doc": "babbling keeps its weight in every condition (not part of the other conditions' share)",
         "dynamic": True})
+    task_memory_gain: float = field(default=0.25, metadata={
+        "doc": "trial-to-trial memory of the task (g2p_learner.task_memory): share of a trial's feedback term, by "
+               "phase of the cycle, added to the maps' acceleration input of the next trials (0 = off)",
+        "dynamic": True})
+    task_memory_after: int = field(default=5, metadata={
+        "doc": "task memory: used and learned only after this many trials (while the maps still change fast "
+               "it would count twice what they learn)", "dynamic": True})
+    task_memory_lead: int = field(default=2, metadata={
+        "doc": "task memory: the feedback of tick i goes to the feedforward of tick i - lead", "dynamic": True})
+    task_memory_smooth: float = field(default=0.03, metadata={
+        "doc": "task memory: Gaussian smoothing over the phase (s)", "dynamic": True})
     # maps
     hidden: int = field(default=64, metadata={"doc": "hidden neurons per leg map"})
     hidden_activation: str = field(default="tanh", metadata={"doc": "tanh, sigmoid or relu"})
@@ -113,6 +127,9 @@ class LearnerConfig:
         "doc": "Adam step size of the retrainings after later trials (0 = learning_rate)", "dynamic": True})
     learning_rate_refine_after: int = field(default=5, metadata={
         "doc": "trials retrained at learning_rate before learning_rate_refine takes over", "dynamic": True})
+    context_learning_rate_after: int = field(default=0, metadata={
+        "doc": "with the condition library holding more than one condition: trials of the current condition "
+               "retrained at learning_rate before learning_rate_refine takes over", "dynamic": True})
     batch_size: int = field(default=512, metadata={"doc": "mini-batch size"})
     epochs_babble: int = field(default=60, metadata={"doc": "epochs of the first training"})
     min_steps_babble: int = field(default=3000, metadata={
@@ -185,6 +202,9 @@ class LearnerConfig:
                               self.start_blend, self.knee_gain, self.end_blend, self.recover, self.stuck_error,
                               self.stuck_time, self.recover_max)
 
+    def memory_config(self) -> MemoryConfig:
+        return MemoryConfig(self.task_memory_gain, self.task_memory_lead, self.task_memory_smooth)
+
     def smoothing(self) -> Smoothing:
         return Smoothing(self.smooth_window, self.smooth_order)
 
@@ -197,6 +217,7 @@ class LearnerConfig:
 
     def validate(self) -> None:
         """Raise ValueError with the reason for any setting that cannot work."""
+        self.memory_config().validate()
         if not 0 < self.trial_duration <= MAX_PHASE_S:
             raise ValueError(f"trial_duration must be in (0, {MAX_PHASE_S:g}] s, got {self.trial_duration}")
         if not 1.0 <= self.control_rate <= 5000.0:
@@ -284,6 +305,7 @@ class _Phase:
         self.proposal: EarlySwitch | None = None  # its outcome: a stored condition for the rest
         self.switch_tick: int | None = None  # ticks of the trial (and closing) before the switch
         self.switch_rmse = float("nan")  # mean RMSE (rad) of the last half of the part before the check
+        self.memory_context = 0  # the condition whose task memory ran the trial
 
 
 class LearnerSession:
@@ -308,6 +330,7 @@ class LearnerSession:
         self.dataset = Dataset(config.lag_ticks, config.smoothing(), config.limit_margin)
         self.maps: InverseMaps | None = None
         self.contexts = ContextLibrary()
+        self.memory: dict[int, Feedforward] = {}  # task memory per condition
         self.trials_done = 0
         self.outcomes: list[TrialOutcome] = []
         self.babbles_done = 0
@@ -377,8 +400,11 @@ class LearnerSession:
         fb = self.feedback_config()
         number = self.trials_done + 1
         recovery_babble = BabbleSchedule(N_TENDONS, self.config.babble(), self.config.seed * 1009 + number)
+        ff = self._feedforward_for(sample, period_s) if fb.enabled else None
         phase.controller = TrialController(self.maps, sample, fb, self.dt_s, self.config.lag_ticks * self.dt_s,
-                                           float(duration_s), period_s, self.dataset.joint_ends(), recovery_babble)
+                                           float(duration_s), period_s, self.dataset.joint_ends(), recovery_babble,
+                                           ff)
+        phase.memory_context = self.contexts.current
         phase.closing_s = fb.end_blend_s if period_s else 0.0
         phase.kind = kind
         phase.feedback = fb.enabled
@@ -493,6 +519,12 @@ class LearnerSession:
         p = phase.proposal
         phase.switch_tick = len(phase.log) + len(phase.closing)
         self.maps = phase.controller.maps = self.contexts.take_early(p)
+        ff = phase.controller.feedforward
+        if ff is not None:
+            # The body that came back has its own task memory (or none yet).
+            mine = self.memory.get(p.context)
+            phase.controller.feedforward = mine if mine is not None and mine.matches(ff.key, ff.period_s) \
+                else Feedforward(ff.key, ff.period_s, self.dt_s)
         self.log(f"trial {self.trials_done + 1}, {elapsed_s:.2f} s in: plant changed (held-out loss "
                  f"{p.ratio:.1f}x the usual): stored condition {p.context} runs the rest of the trial")
 
@@ -623,8 +655,38 @@ class LearnerSession:
         if c.learning_rate_refine <= 0:
             return c.learning_rate
         own = self._condition_trials()
-        trials = self.trials_done if own is None else own
-        return c.learning_rate_refine if trials > c.learning_rate_refine_after else c.learning_rate
+        if own is None:
+            return c.learning_rate_refine if self.trials_done > c.learning_rate_refine_after else c.learning_rate
+        return c.learning_rate_refine if own > c.context_learning_rate_after else c.learning_rate
+
+    def _feedforward_for(self, sample, period_s: float | None) -> Feedforward | None:
+        """The task memory of this task and condition (a new, empty one for a task not seen before)."""
+        if self.config.task_memory_gain <= 0 or not period_s or self.trials_done < self.config.task_memory_after:
+            return None
+        key = Feedforward.task_key(sample, period_s)
+        ff = self.memory.get(self.contexts.current)
+        if ff is None or not ff.matches(key, period_s):
+            ff = Feedforward(key, period_s, self.dt_s)
+            self.memory[self.contexts.current] = ff
+        return ff
+
+    def _learn_memory(self, ctl: TrialController, context: int) -> None:
+        """Update the task memory from a trial's feedback trace, for the condition the trial went to.
+
+        ``context`` ran the trial. If the library kept the trial there, its memory learns; if it
+        started a new condition, the new one starts from that memory, learned on; if the next
+        trial tries a stored condition, that one keeps its own and nothing is learned.
+        """
+        if not ctl.trace_t:
+            return
+        now = self.contexts.current
+        if now != context and now in self.memory:
+            return
+        ff = ctl.feedforward if now == context else copy.deepcopy(ctl.feedforward)
+        ok = np.array(ctl.trace_ok)
+        ok &= (ctl.leg_recoveries == 0)[_LEG_OF_JOINT][None, :]  # a leg that got stuck teaches nothing
+        ff.update(np.array(ctl.trace_t), np.array(ctl.trace_fb), ok, self.config.memory_config(), self.dt_s)
+        self.memory[now] = ff
 
     def _condition_trials(self) -> int | None:
         """The current condition's own trials while the library holds more than one (else None)."""
@@ -684,6 +746,8 @@ class LearnerSession:
         ctl = phase.controller
         loss, secs = self.learn_trial(seg, retrain, float(np.mean(rmse)),
                                       None if ctl is None else ctl.leg_recoveries > 0)
+        if ctl is not None and ctl.feedforward is not None and k is None:
+            self._learn_memory(ctl, phase.memory_context)
         out = TrialOutcome(number, phase.kind, float(log.t_s[0]), float(log.t_s[-1]), [float(v) for v in rmse],
                            float(np.mean(rmse)), len(self.dataset), loss, secs, phase.feedback, len(log),
                            ctl.recoveries if ctl is not None else 0, ctl.recovery_s if ctl is not None else 0.0,
@@ -716,6 +780,8 @@ class LearnerSession:
         if self.config.contexts or self.contexts.count > 1:
             # With the library on, also with one condition: its usual losses judge the next trial.
             self.contexts.save(tmp / CONTEXTS_FILE)
+        if self.memory:
+            save_memory(tmp / MEMORY_FILE, self.memory)
         progress = {"trials_done": self.trials_done, "babbles_done": self.babbles_done,
                     "delay_ticks": self.delay_ticks,
                     "outcomes": [asdict(o) for o in self.outcomes], "config": asdict(self.config)}
@@ -747,6 +813,7 @@ class LearnerSession:
             maps = InverseMaps.load(folder / "maps.pt") if (folder / "maps.pt").is_file() else None
             outcomes = [TrialOutcome(**o) for o in progress["outcomes"]]
             contexts = ContextLibrary.load(folder / CONTEXTS_FILE, len(dataset.segments))
+            memory = load_memory(folder / MEMORY_FILE, self.dt_s) if (folder / MEMORY_FILE).is_file() else {}
             trials_done, babbles_done = int(progress["trials_done"]), int(progress["babbles_done"])
             delay = self.config.delay_ticks if self.config.delay_ticks >= 0 else int(progress.get("delay_ticks", 0))
         except (KeyError, TypeError, json.JSONDecodeError) as exc:
@@ -759,6 +826,7 @@ class LearnerSession:
             dataset.set_pairing(self.config.lag_ticks, self.config.smoothing())
         self.delay_ticks = max(delay, 0)
         self.dataset, self.maps, self.outcomes, self.contexts = dataset, maps, outcomes, contexts
+        self.memory = memory
         self.trials_done, self.babbles_done = trials_done, babbles_done
         self.log(f"resumed from {folder}: {babbles_done} babbling run(s), {trials_done} trial(s), "
                  f"{len(dataset)} pairs")

@@ -1,0 +1,179 @@
+"""Trial-to-trial memory of a cyclic task: a feedforward on the maps' acceleration input, by phase.
+
+A refinement trial repeats the same cycle several times, and the trials repeat the same task.
+Whatever the maps get wrong on that path the position-error feedback makes up for, late and
+only in part, every cycle again. The task memory keeps, per joint and per phase of the cycle,
+what the feedback had to add to the maps' acceleration input in the last trial, and adds a
+share of it to the next trial's input ahead of time (iterative learning control, as in
+Arimoto's "D-type" and Bristow, Tharayil and Alleyne's survey, 2006, on the feedback term):
+
+    ff_{k+1}(phase) = ff_k(phase) + gain * smooth(fb_k(phase + lead))
+
+``fb_k`` is the feedback term of trial k averaged over its cycles (ticks of legs that were
+recovering, or blending back in, left out), ``lead`` the ticks between a command and the error
+it causes, ``smooth`` a circular Gaussian over the phase. The maps still learn from every
+trial as before: the pairs record the activations that were sent and the motion that
+followed, and with the memory that motion stays closer to the task's path.
+
+The memory belongs to one task (its reference over one cycle is the key: another task, or
+the same task with other parameters, starts from zero) and, with the condition library, to
+one plant condition.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from g2p_common.names import N_JOINTS
+
+
+@dataclass(frozen=True)
+class MemoryConfig:
+    """Settings of the task memory.
+
+    Attributes:
+        gain: share of the last trial's feedback term added to the feedforward (0 = off).
+        lead_ticks: the feedback of tick i is credited to the feedforward of tick i - lead.
+        smooth_s: standard deviation of the Gaussian over the phase (s).
+        limit: bound on the feedforward (rad/s^2).
+    """
+
+    gain: float = 0.0
+    lead_ticks: int = 2
+    smooth_s: float = 0.03
+    limit: float = 200.0
+
+    def validate(self) -> None:
+        if not (np.isfinite(self.gain) and 0.0 <= self.gain <= 1.0):
+            raise ValueError(f"task memory gain must be in [0, 1], got {self.gain}")
+        if not 0 <= self.lead_ticks <= 50:
+            raise ValueError(f"task memory lead must be 0..50 ticks, got {self.lead_ticks}")
+        if not (np.isfinite(self.smooth_s) and 0.0 <= self.smooth_s <= 1.0):
+            raise ValueError(f"task memory smoothing must be in [0, 1] s, got {self.smooth_s}")
+        if not (np.isfinite(self.limit) and self.limit > 0):
+            raise ValueError(f"task memory limit must be > 0, got {self.limit}")
+
+
+class Feedforward:
+    """The feedforward of one task: ``bins`` values per joint over one period."""
+
+    def __init__(self, key: np.ndarray, period_s: float, dt_s: float) -> None:
+        self.period_s = float(period_s)
+        self.bins = max(8, round(self.period_s / float(dt_s)))
+        self.key = np.asarray(key, dtype=np.float64)
+        self.values = np.zeros((self.bins, N_JOINTS))
+        self.updates = 0
+
+    @staticmethod
+    def task_key(sample, period_s: float, n: int = 64) -> np.ndarray:
+        """The task's angles at ``n`` phases of its cycle (what tells one task from another)."""
+        grid = np.linspace(0.0, float(period_s), n, endpoint=False)
+        return np.asarray(sample(grid)[0], dtype=np.float64)
+
+    def matches(self, key: np.ndarray, period_s: float) -> bool:
+        return (abs(period_s - self.period_s) < 1e-9 and key.shape == self.key.shape
+                and bool(np.allclose(key, self.key, atol=1e-9)))
+
+    def _index(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        x = (np.asarray(t_s, dtype=np.float64) % self.period_s) / self.period_s * self.bins
+        i0 = np.floor(x).astype(np.int64) % self.bins
+        return i0, (i0 + 1) % self.bins, x - np.floor(x)
+
+    def at(self, t_s: float) -> np.ndarray:
+        """The feedforward (8,) at time ``t_s`` of a trial (linear between bins)."""
+        i0, i1, f = self._index(np.array([t_s]))
+        return (1.0 - f[0]) * self.values[i0[0]] + f[0] * self.values[i1[0]]
+
+    def update(self, t_s: np.ndarray, feedback: np.ndarray, valid: np.ndarray, config: MemoryConfig,
+               dt_s: float) -> int:
+        """Add ``config.gain`` x the smoothed mean feedback per phase; returns the ticks used.
+
+        Args:
+            t_s: (n,) tick times of the trial (s from its start).
+            feedback: (n, 8) the feedback term added to the acceleration input at each tick.
+            valid: (n, 8) ticks that count (the leg following the task, not recovering).
+        """
+        t_s = np.asarray(t_s, dtype=np.float64)
+        fb = np.asarray(feedback, dtype=np.float64)
+        ok = np.asarray(valid, dtype=bool) & np.isfinite(fb)
+        if t_s.ndim != 1 or fb.shape != (len(t_s), N_JOINTS) or ok.shape != fb.shape:
+            raise ValueError(f"task memory: {len(t_s)} times, feedback {fb.shape}, valid {ok.shape}")
+        if not ok.any():
+            return 0
+        i0, i1, f = self._index(t_s - config.lead_ticks * dt_s)
+        w = ok.astype(np.float64)
+        x = np.where(ok, fb, 0.0)
+        total = np.zeros((self.bins, N_JOINTS))
+        count = np.zeros((self.bins, N_JOINTS))
+        np.add.at(total, i0, (1.0 - f)[:, None] * x)
+        np.add.at(total, i1, f[:, None] * x)
+        np.add.at(count, i0, (1.0 - f)[:, None] * w)
+        np.add.at(count, i1, f[:, None] * w)
+        sigma = config.smooth_s / (self.period_s / self.bins)
+        if sigma > 0:
+            total, count = _circular_smooth(total, sigma), _circular_smooth(count, sigma)
+        mean = np.where(count > 1e-6, total / np.maximum(count, 1e-6), 0.0)
+        self.values = np.clip(self.values + config.gain * mean, -config.limit, config.limit)
+        self.updates += 1
+        return int(ok.any(axis=1).sum())
+
+    def state(self) -> dict:
+        return {"period_s": self.period_s, "bins": self.bins, "key": self.key.copy(),
+                "values": self.values.copy(), "updates": self.updates}
+
+    @classmethod
+    def from_state(cls, state: dict, dt_s: float) -> Feedforward:
+        ff = cls(np.asarray(state["key"]), float(state["period_s"]), dt_s)
+        values = np.asarray(state["values"], dtype=np.float64)
+        if values.shape != (ff.bins, N_JOINTS):
+            raise ValueError(f"task memory: {values.shape} values for {ff.bins} bins")
+        ff.values = values
+        ff.updates = int(state["updates"])
+        return ff
+
+
+def save_memory(path, memory: dict[int, Feedforward]) -> None:
+    """Write the task memory of each condition to one .npz file (atomically)."""
+    path = Path(path)
+    arrays = {}
+    for context, ff in memory.items():
+        arrays[f"c{int(context)}_key"] = ff.key
+        arrays[f"c{int(context)}_values"] = ff.values
+        arrays[f"c{int(context)}_meta"] = np.array([ff.period_s, ff.updates], dtype=np.float64)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, **arrays)
+    os.replace(tmp, path)
+
+
+def load_memory(path, dt_s: float) -> dict[int, Feedforward]:
+    """Read what :func:`save_memory` wrote.
+
+    Raises:
+        ValueError: if the file is not a task memory.
+    """
+    memory = {}
+    try:
+        with np.load(Path(path)) as z:
+            contexts = sorted({int(name[1:].split("_")[0]) for name in z.files})
+            for c in contexts:
+                period_s, updates = z[f"c{c}_meta"]
+                memory[c] = Feedforward.from_state({"key": z[f"c{c}_key"], "values": z[f"c{c}_values"],
+                                                    "period_s": period_s, "updates": updates}, dt_s)
+    except (KeyError, ValueError, OSError) as exc:
+        raise ValueError(f"task memory {path} is unreadable ({exc})") from exc
+    return memory
+
+
+def _circular_smooth(x: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian smoothing along axis 0 with wrap-around (the phase is circular)."""
+    n = x.shape[0]
+    half = min(n // 2, int(np.ceil(4 * sigma)))
+    k = np.exp(-0.5 * (np.arange(-half, half + 1) / sigma) ** 2)
+    k /= k.sum()
+    out = np.zeros_like(x)
+    for j, w in zip(range(-half, half + 1), k, strict=True):
+        out += w * np.roll(x, j, axis=0)
+    return out
