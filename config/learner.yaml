@@ -37,7 +37,8 @@ learner:
     task_memory_gain: 0.25  # trial-to-trial memory of the task (g2p_learner.task_memory): share of a trial's feedback term, by phase of the cycle, added to the maps' acceleration input of the next trials (0 = off) (run time)
     task_memory_after: 5  # task memory: used and learned only after this many trials (while the maps still change fast it would count twice what they learn) (run time)
     task_memory_lead: 2  # task memory: the feedback of tick i goes to the feedforward of tick i - lead (run time)
-    task_memory_smooth: 0.03  # task memory: Gaussian smoothing over the phase (s) (run time)
+    task_memory_leak: 0.0  # task memory: share of the feedforward forgotten at each update (0 = none) (run time)
+    task_memory_smooth: 0.05  # task memory: Gaussian smoothing over the phase (s) (run time)
     hidden: 64  # hidden neurons per leg map
     hidden_activation: "tanh"  # tanh, sigmoid or relu
     output_activation: "linear"  # linear (clipped) or sigmoid

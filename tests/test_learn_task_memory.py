@@ -64,9 +64,26 @@ def test_ticks_that_do_not_count_teach_nothing_and_smoothing_keeps_the_mean():
     assert ff.update(t, fb, np.zeros(fb.shape, bool), MemoryConfig(gain=1.0), DT) == 0
 
 
+def test_the_smoothing_acts_on_the_whole_memory_and_the_leak_forgets():
+    ff = Feedforward(np.zeros((64, 8)), PERIOD, DT)
+    phase = np.arange(ff.bins) * DT
+    slow = np.sin(2 * np.pi * phase / PERIOD)  # the cycle's fundamental
+    fast = np.sin(2 * np.pi * 30 * phase / PERIOD)  # its 30th harmonic (8.3 Hz)
+    ff.values = np.outer(slow + fast, np.ones(8))
+    t, _ = _trace()
+    quiet = np.zeros((len(t), 8))  # trials with no feedback left: nothing is added
+    for _ in range(5):
+        ff.update(t, quiet, np.ones(quiet.shape, bool), MemoryConfig(gain=0.25, smooth_s=0.05), DT)
+    assert abs(ff.values[:, 0] @ slow / (slow @ slow)) > 0.97  # kept (0.996 per update)
+    assert abs(ff.values[:, 0] @ fast / (fast @ fast)) < 0.01  # faded
+    ff.values = np.outer(slow, np.ones(8))
+    ff.update(t, quiet, np.ones(quiet.shape, bool), MemoryConfig(gain=0.25, smooth_s=0.0, leak=0.2), DT)
+    np.testing.assert_allclose(ff.values[:, 0], 0.8 * slow, atol=1e-12)
+
+
 def test_settings_out_of_range_are_refused_with_the_reason():
     for bad in (dict(gain=-0.1), dict(gain=1.5), dict(gain=float("nan")), dict(lead_ticks=-1),
-                dict(smooth_s=-1.0), dict(limit=0.0)):
+                dict(smooth_s=-1.0), dict(limit=0.0), dict(leak=1.0), dict(leak=-0.1)):
         with pytest.raises(ValueError, match="task memory"):
             MemoryConfig(**bad).validate()
     with pytest.raises(ValueError, match="task memory gain"):

@@ -116,7 +116,9 @@ class LearnerConfig:
                "it would count twice what they learn)", "dynamic": True})
     task_memory_lead: int = field(default=2, metadata={
         "doc": "task memory: the feedback of tick i goes to the feedforward of tick i - lead", "dynamic": True})
-    task_memory_smooth: float = field(default=0.03, metadata={
+    task_memory_leak: float = field(default=0.0, metadata={
+        "doc": "task memory: share of the feedforward forgotten at each update (0 = none)", "dynamic": True})
+    task_memory_smooth: float = field(default=0.05, metadata={
         "doc": "task memory: Gaussian smoothing over the phase (s)", "dynamic": True})
     # maps
     hidden: int = field(default=64, metadata={"doc": "hidden neurons per leg map"})
@@ -203,7 +205,8 @@ class LearnerConfig:
                               self.stuck_time, self.recover_max)
 
     def memory_config(self) -> MemoryConfig:
-        return MemoryConfig(self.task_memory_gain, self.task_memory_lead, self.task_memory_smooth)
+        return MemoryConfig(self.task_memory_gain, self.task_memory_lead, self.task_memory_smooth,
+                            leak=self.task_memory_leak)
 
     def smoothing(self) -> Smoothing:
         return Smoothing(self.smooth_window, self.smooth_order)
@@ -685,8 +688,10 @@ class LearnerSession:
         ff = ctl.feedforward if now == context else copy.deepcopy(ctl.feedforward)
         ok = np.array(ctl.trace_ok)
         ok &= (ctl.leg_recoveries == 0)[_LEG_OF_JOINT][None, :]  # a leg that got stuck teaches nothing
-        ff.update(np.array(ctl.trace_t), np.array(ctl.trace_fb), ok, self.config.memory_config(), self.dt_s)
+        used = ff.update(np.array(ctl.trace_t), np.array(ctl.trace_fb), ok, self.config.memory_config(), self.dt_s)
         self.memory[now] = ff
+        self.log(f"trial {self.trials_done}: task memory learned from {used} ticks ({ff.updates} trial(s) so far; "
+                 f"largest feedforward {np.abs(ff.values).max():.1f} rad/s^2)")
 
     def _condition_trials(self) -> int | None:
         """The current condition's own trials while the library holds more than one (else None)."""

@@ -3,17 +3,20 @@
 A refinement trial repeats the same cycle several times, and the trials repeat the same task.
 Whatever the maps get wrong on that path the position-error feedback makes up for, late and
 only in part, every cycle again. The task memory keeps, per joint and per phase of the cycle,
-what the feedback had to add to the maps' acceleration input in the last trial, and adds a
-share of it to the next trial's input ahead of time (iterative learning control, as in
-Arimoto's "D-type" and Bristow, Tharayil and Alleyne's survey, 2006, on the feedback term):
+what the feedback had to add to the maps' acceleration input, and adds it to the next trials'
+input ahead of time: iterative learning control (Arimoto, Kawamura and Miyazaki 1984) with
+the feedback command as its teacher, as in feedback-error learning (Kawato 1987), and a
+Q-filter for robustness (Bristow, Tharayil and Alleyne 2006):
 
-    ff_{k+1}(phase) = ff_k(phase) + gain * smooth(fb_k(phase + lead))
+    ff_{k+1}(phase) = Q[(1 - leak) ff_k(phase) + gain * fb_k(phase + lead)]
 
 ``fb_k`` is the feedback term of trial k averaged over its cycles (ticks of legs that were
-recovering, or blending back in, left out), ``lead`` the ticks between a command and the error
-it causes, ``smooth`` a circular Gaussian over the phase. The maps still learn from every
-trial as before: the pairs record the activations that were sent and the motion that
-followed, and with the memory that motion stays closer to the task's path.
+recovering, blending back in, or far off their path left out), ``lead`` the ticks between a
+command and the error it causes, ``Q`` a circular Gaussian over the phase applied to the whole
+feedforward (what the loop cannot follow fades instead of building up), ``leak`` a slow
+forgetting that leaves to the maps what they learn: the maps still learn from every trial as
+before (the pairs record the activations that were sent and the motion that followed), and a
+correction they have taken in would otherwise be counted twice.
 
 The memory belongs to one task (its reference over one cycle is the key: another task, or
 the same task with other parameters, starts from zero) and, with the condition library, to
@@ -39,12 +42,14 @@ class MemoryConfig:
         lead_ticks: the feedback of tick i is credited to the feedforward of tick i - lead.
         smooth_s: standard deviation of the Gaussian over the phase (s).
         limit: bound on the feedforward (rad/s^2).
+        leak: share of the feedforward forgotten at each update (0 = none).
     """
 
     gain: float = 0.0
     lead_ticks: int = 2
-    smooth_s: float = 0.03
+    smooth_s: float = 0.05
     limit: float = 200.0
+    leak: float = 0.0
 
     def validate(self) -> None:
         if not (np.isfinite(self.gain) and 0.0 <= self.gain <= 1.0):
@@ -55,6 +60,8 @@ class MemoryConfig:
             raise ValueError(f"task memory smoothing must be in [0, 1] s, got {self.smooth_s}")
         if not (np.isfinite(self.limit) and self.limit > 0):
             raise ValueError(f"task memory limit must be > 0, got {self.limit}")
+        if not (np.isfinite(self.leak) and 0.0 <= self.leak < 1.0):
+            raise ValueError(f"task memory leak must be in [0, 1), got {self.leak}")
 
 
 class Feedforward:
@@ -89,7 +96,7 @@ class Feedforward:
 
     def update(self, t_s: np.ndarray, feedback: np.ndarray, valid: np.ndarray, config: MemoryConfig,
                dt_s: float) -> int:
-        """Add ``config.gain`` x the smoothed mean feedback per phase; returns the ticks used.
+        """ff <- Q((1 - leak) ff + gain x mean feedback per phase), Q the smoothing; returns the ticks used.
 
         Args:
             t_s: (n,) tick times of the trial (s from its start).
@@ -112,13 +119,18 @@ class Feedforward:
         np.add.at(total, i1, f[:, None] * x)
         np.add.at(count, i0, (1.0 - f)[:, None] * w)
         np.add.at(count, i1, f[:, None] * w)
-        sigma = config.smooth_s / (self.period_s / self.bins)
-        if sigma > 0:
-            total, count = _circular_smooth(total, sigma), _circular_smooth(count, sigma)
         mean = np.where(count > 1e-6, total / np.maximum(count, 1e-6), 0.0)
-        self.values = np.clip(self.values + config.gain * mean, -config.limit, config.limit)
+        # The smoothing (the "Q-filter") acts on the whole feedforward, not only on what is added:
+        # what the loop cannot follow (high in the cycle's harmonics, where the command's delay
+        # turns the feedback's answer around) then fades instead of building up trial by trial.
+        self.values = np.clip(self._smooth((1.0 - config.leak) * self.values + config.gain * mean, config.smooth_s),
+                              -config.limit, config.limit)
         self.updates += 1
         return int(ok.any(axis=1).sum())
+
+    def _smooth(self, x: np.ndarray, smooth_s: float) -> np.ndarray:
+        sigma = smooth_s / (self.period_s / self.bins)
+        return _circular_smooth(x, sigma) if sigma > 0 else x
 
     def state(self) -> dict:
         return {"period_s": self.period_s, "bins": self.bins, "key": self.key.copy(),
