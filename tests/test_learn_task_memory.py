@@ -109,6 +109,9 @@ def test_the_task_key_tells_tasks_apart_and_the_memory_survives_a_file(tmp_path)
     (tmp_path / "bad.npz").write_bytes(b"not a memory")
     with pytest.raises(ValueError, match="unreadable"):
         load_memory(tmp_path / "bad.npz", DT)
+    (tmp_path / "cut.npz").write_bytes((tmp_path / "m.npz").read_bytes()[:200])  # a file cut short
+    with pytest.raises(ValueError, match="unreadable"):
+        load_memory(tmp_path / "cut.npz", DT)
 
 
 QUICK = LearnerConfig(epochs_babble=2, min_steps_babble=0, epochs_refine=1, hidden=16, seed=1, task_memory_gain=0.5,

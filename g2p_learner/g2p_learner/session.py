@@ -652,7 +652,8 @@ class LearnerSession:
         short babbling run still have far to go. Later ones take ``learning_rate_refine`` (if set),
         so that the maps settle instead of jittering at the noise of their mini-batches. With the
         condition library holding more than one condition, the trials counted are the current
-        condition's own: the maps of a new body start from another body's and have far to go too.
+        condition's own, against ``context_learning_rate_after`` (0: a new body's maps, warm-started
+        from another body's and helped by the task memory, take the small step from the first).
         """
         c = self.config
         if c.learning_rate_refine <= 0:

@@ -25,6 +25,7 @@ one plant condition.
 from __future__ import annotations
 
 import os
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -174,7 +175,7 @@ def load_memory(path, dt_s: float) -> dict[int, Feedforward]:
                 period_s, updates = z[f"c{c}_meta"]
                 memory[c] = Feedforward.from_state({"key": z[f"c{c}_key"], "values": z[f"c{c}_values"],
                                                     "period_s": period_s, "updates": updates}, dt_s)
-    except (KeyError, ValueError, OSError) as exc:
+    except (KeyError, ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
         raise ValueError(f"task memory {path} is unreadable ({exc})") from exc
     return memory
 
