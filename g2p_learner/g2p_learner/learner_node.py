@@ -122,6 +122,7 @@ class LearnerNode(Node):
         self._srv_lock = threading.Lock()
         self._srv_executor = SingleThreadedExecutor(context=self.context)
         self._srv_executor.add_node(self._srv_node)
+        self._srv_stop = threading.Event()
         self._srv_thread = threading.Thread(target=self._spin_services, name="learner_services", daemon=True)
         self._srv_thread.start()
         sys.setswitchinterval(0.001)  # let the tick thread in quickly while the service thread trains
@@ -209,7 +210,7 @@ class LearnerNode(Node):
 
     # ------------------------------------------------------------------ services
     def _spin_services(self) -> None:
-        spin_until_shutdown(self._srv_executor, self.context, self.get_logger().error)
+        spin_until_shutdown(self._srv_executor, self.context, self.get_logger().error, self._srv_stop)
 
     def _wait_phase(self, phase) -> str | None:
         """Wait until the phase ends; return a reason if the graph stopped ticking."""
@@ -320,8 +321,11 @@ class LearnerNode(Node):
 
     def close(self) -> None:
         """Stop the service thread (called by run_node before the node is destroyed)."""
-        self._srv_executor.shutdown(timeout_sec=1.0)
+        # The thread leaves its executor first (within one 0.1 s wait), then the executor is shut
+        # down: shutting it down while the thread waits in it crashed the process once.
+        self._srv_stop.set()
         self._srv_thread.join(timeout=2.0)
+        self._srv_executor.shutdown(timeout_sec=1.0)
         self._srv_node.destroy_node()
 
 

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import sys
+import threading
 from collections.abc import Callable, Sequence
 
 import rclpy
@@ -63,13 +64,16 @@ def run_nodes(
     return status
 
 
-def spin_until_shutdown(executor: Executor, context, on_error: Callable[[str], None]) -> None:
-    """Spin ``executor`` in the calling thread (a service thread) until ``context`` shuts down.
+def spin_until_shutdown(executor: Executor, context, on_error: Callable[[str], None],
+                        stop: threading.Event | None = None) -> None:
+    """Spin ``executor`` in the calling thread (a service thread) until ``context`` shuts down or ``stop`` is set.
 
     An exception from a callback is reported through ``on_error`` and the spinning goes on;
-    one raised because the context is shutting down ends it.
+    one raised because the context is shutting down ends it. The owner stops the thread with
+    ``stop`` and joins it before it shuts ``executor`` down: an executor shut down while another
+    thread waits in it can crash the process.
     """
-    while context.ok():
+    while context.ok() and not (stop is not None and stop.is_set()):
         try:
             executor.spin_once(timeout_sec=0.1)
         except Exception as exc:  # keep serving; a shut-down context ends the loop

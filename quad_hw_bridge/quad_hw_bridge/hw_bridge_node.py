@@ -150,6 +150,7 @@ class HwBridgeNode(Node):
         self._srv_node.create_timer(cfg.diagnostics_period, self._publish_diagnostics)
         self._srv_executor = SingleThreadedExecutor(context=self.context)
         self._srv_executor.add_node(self._srv_node)
+        self._srv_stop = threading.Event()
         self._srv_thread = threading.Thread(target=self._spin_services, name="hw_bridge_services", daemon=True)
         self._srv_thread.start()
 
@@ -162,7 +163,8 @@ class HwBridgeNode(Node):
                                f"{', CURVE on' if curve else ''}")
 
     def _spin_services(self) -> None:
-        spin_until_shutdown(self._srv_executor, self.context, lambda text: self._log_limited("services", text))
+        spin_until_shutdown(self._srv_executor, self.context, lambda text: self._log_limited("services", text),
+                            self._srv_stop)
 
     # --- DAQ -> ROS -----------------------------------------------------------------------
     def _receive_loop(self) -> None:
@@ -356,8 +358,9 @@ class HwBridgeNode(Node):
         """Stop the receive thread and close the link (the DAQ watchdog then zeroes the motors)."""
         self._running = False
         self._thread.join(2.0)
-        self._srv_executor.shutdown(timeout_sec=1.0)
+        self._srv_stop.set()  # the service thread leaves its executor before the executor shuts down
         self._srv_thread.join(2.0)
+        self._srv_executor.shutdown(timeout_sec=1.0)
         self._srv_node.destroy_node()
         self.link.close()
         self._zmq_ctx.term()
