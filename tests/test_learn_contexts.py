@@ -400,7 +400,10 @@ def test_a_new_condition_retrains_at_the_first_step_size_until_it_has_trials_of_
     from g2p_learner.dataset import Segment
     from g2p_learner.session import LearnerConfig, LearnerSession
 
-    cfg = LearnerConfig(contexts=True, learning_rate=3e-3, learning_rate_refine=1e-3, learning_rate_refine_after=2)
+    # context_learning_rate_after counts a condition's own trials (the default 0: the small step
+    # from a new body's first trial); learning_rate_refine_after counts the session's.
+    cfg = LearnerConfig(contexts=True, learning_rate=3e-3, learning_rate_refine=1e-3, learning_rate_refine_after=4,
+                        context_learning_rate_after=2)
     session = LearnerSession(cfg, log=lambda s: None)
     t = np.arange(300) * 0.01
     kinds = ["babble"] + ["trial"] * 5
@@ -409,12 +412,15 @@ def test_a_new_condition_retrains_at_the_first_step_size_until_it_has_trials_of_
     session.trials_done = 5
     lib = session.contexts
     lib.labels = [0] * 6
-    assert session.refine_step_size() == 1e-3  # one condition: the trials of the session count
+    assert session.refine_step_size() == 1e-3  # one condition: the trials of the session count (5 > 4)
     lib.labels, lib.current, lib.losses, lib.rmses = [0, 0, 0, 0, 0, 1], 1, {0: [], 1: []}, {0: [], 1: []}
     assert session.refine_step_size() == 3e-3  # a new body's first trial
     lib.labels = [0, 0, 0, 1, 1, 1]
-    assert session.refine_step_size() == 1e-3  # its third, past learning_rate_refine_after
+    assert session.refine_step_size() == 1e-3  # its third, past context_learning_rate_after
     lib.current = 0
     assert session.refine_step_size() == 3e-3  # condition 0 has two trials of its own in this stand-in
-    session.config = dataclasses.replace(cfg, contexts=False)  # the library off: the session's trials
+    session.set_config(dataclasses.replace(cfg, context_learning_rate_after=0))
+    lib.labels, lib.current = [0, 0, 0, 0, 0, 1], 1
+    assert session.refine_step_size() == 1e-3  # the default: a new body takes the small step at once
+    session.set_config(dataclasses.replace(cfg, contexts=False))  # the library off: the session's trials
     assert session.refine_step_size() == 1e-3
