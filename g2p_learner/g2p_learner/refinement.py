@@ -41,6 +41,12 @@ _LEG_OF_JOINT = np.empty(N_JOINTS, dtype=np.int64)
 _LEG_OF_JOINT[_JOINT_IDX.ravel()] = np.repeat(np.arange(len(LEGS)), _JOINT_IDX.shape[1])
 
 
+
+def _smoothstep(s):
+    """10 s^3 - 15 s^4 + 6 s^5: 0 -> 1 on [0, 1] with zero slope and curvature at both ends."""
+    return s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+
+
 @dataclass(frozen=True)
 class FeedbackConfig:
     """Position-error feedback of refinement trials.
@@ -221,7 +227,7 @@ class TrialController:
         if self.centre is None or Te <= 0 or t_s <= self.duration_s:
             return q, qd, qdd
         s = min((t_s - self.duration_s) / Te, 1.0)
-        beta = s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+        beta = _smoothstep(s)
         dbeta = 30.0 * s * s * (1.0 - s) ** 2 / Te
         ddbeta = 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / (Te * Te)
         d = self.centre - q
@@ -242,7 +248,7 @@ class TrialController:
         # Each joint blends from its own start (0, or the end of a recovery of its leg).
         s = np.clip((t_s - self._blend_t0) / T, 0.0, 1.0)
         # b(s) = 1 - (10 s^3 - 15 s^4 + 6 s^5): 1 -> 0 with zero slope and curvature at both ends.
-        b = 1.0 - s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+        b = 1.0 - _smoothstep(s)
         db = -30.0 * s * s * (1.0 - s) ** 2 / T
         ddb = -60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / (T * T)
         return q + b * self._offset, qd + db * self._offset, qdd + ddb * self._offset
@@ -284,7 +290,7 @@ class TrialController:
                 # Faded in with each joint's start blend (and again after a recovery of its leg).
                 T = self.fb.start_blend_s
                 s = np.clip((t_s - self._blend_t0) / T, 0.0, 1.0) if T > 0 else np.ones(N_JOINTS)
-                a_in += s**3 * (10.0 - 15.0 * s + 6.0 * s * s) * self.feedforward.at(t_s)
+                a_in += _smoothstep(s) * self.feedforward.at(t_s)
                 if t_s < self.duration_s:
                     free = np.isnan(self._recover_t0)[_LEG_OF_JOINT] & (np.abs(e) < self.fb.stuck_error)
                     self.trace_t.append(t_s)

@@ -24,6 +24,7 @@ one plant condition.
 """
 from __future__ import annotations
 
+import math
 import os
 import zipfile
 from dataclasses import dataclass
@@ -92,8 +93,10 @@ class Feedforward:
 
     def at(self, t_s: float) -> np.ndarray:
         """The feedforward (8,) at time ``t_s`` of a trial (linear between bins)."""
-        i0, i1, f = self._index(np.array([t_s]))
-        return (1.0 - f[0]) * self.values[i0[0]] + f[0] * self.values[i1[0]]
+        x = (t_s % self.period_s) / self.period_s * self.bins  # as _index, on one scalar (every tick)
+        i0 = math.floor(x) % self.bins
+        f = x - math.floor(x)
+        return (1.0 - f) * self.values[i0] + f * self.values[(i0 + 1) % self.bins]
 
     def update(self, t_s: np.ndarray, feedback: np.ndarray, valid: np.ndarray, config: MemoryConfig,
                dt_s: float) -> int:
@@ -132,10 +135,6 @@ class Feedforward:
     def _smooth(self, x: np.ndarray, smooth_s: float) -> np.ndarray:
         sigma = smooth_s / (self.period_s / self.bins)
         return _circular_smooth(x, sigma) if sigma > 0 else x
-
-    def state(self) -> dict:
-        return {"period_s": self.period_s, "bins": self.bins, "key": self.key.copy(),
-                "values": self.values.copy(), "updates": self.updates}
 
     @classmethod
     def from_state(cls, state: dict, dt_s: float) -> Feedforward:
