@@ -18,7 +18,9 @@ def run_node(
     """Init rclpy, build the node, spin it until shutdown, then clean up.
 
     A node that raises ValueError while starting (a bad parameter) is reported in one line
-    and the process exits with status 2 instead of printing a traceback.
+    and the process exits with status 2 instead of printing a traceback. Ctrl-C while a node
+    is starting ends the process quietly like Ctrl-C later: rclpy's signal handler shuts the
+    context down, and whatever the half-built node raises because of that is not an error.
 
     Returns:
         the process exit status.
@@ -51,9 +53,14 @@ def run_nodes(
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ValueError as exc:
-        print(f"[ERROR] {exc}", file=sys.stderr)
-        status = 2
+    except Exception as exc:
+        if not rclpy.ok():
+            pass  # Ctrl-C while a node was starting: rclpy shut the context down under it
+        elif isinstance(exc, ValueError):
+            print(f"[ERROR] {exc}", file=sys.stderr)
+            status = 2
+        else:
+            raise
     finally:
         for node in reversed(started):
             close = getattr(node, "close", None)

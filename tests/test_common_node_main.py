@@ -1,0 +1,88 @@
+"""run_node: how a node process ends when it is stopped or refused while starting.
+
+Each case runs in its own Python process (rclpy's signal handlers are process-wide) and
+checks its exit status and what it printed.
+"""
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+# A node whose construction is interrupted half-way. Ctrl-C arrives while the constructor is
+# inside a call that does not let the KeyboardInterrupt out (here swallowed on purpose; in the
+# learner, a torch or DDS call under way), rclpy's own handler has shut the context down, and the
+# constructor goes on to create a publisher on the dead context, which raises RCLError.
+_INTERRUPTED = textwrap.dedent("""
+    import os, signal, sys, time
+    from rclpy.node import Node
+    from std_msgs.msg import Empty
+    from g2p_common.node_main import run_node
+
+    class Slow(Node):
+        def __init__(self):
+            super().__init__("slow_start")
+            try:
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(0.2)
+            except KeyboardInterrupt:
+                pass
+            self.create_publisher(Empty, "probe", 1)
+            print("built", flush=True)
+
+    sys.exit(run_node(Slow))
+""")
+
+_REFUSED = textwrap.dedent("""
+    import sys
+    from rclpy.node import Node
+    from g2p_common.node_main import run_node
+
+    class Refused(Node):
+        def __init__(self):
+            super().__init__("refused")
+            raise ValueError("period must be > 0 s, got -1.0")
+
+    sys.exit(run_node(Refused))
+""")
+
+_BROKEN = textwrap.dedent("""
+    import sys
+    from rclpy.node import Node
+    from g2p_common.node_main import run_node
+
+    class Broken(Node):
+        def __init__(self):
+            super().__init__("broken")
+            raise RuntimeError("a bug, not a bad setting")
+
+    sys.exit(run_node(Broken))
+""")
+
+
+def _run(code: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+
+
+@pytest.mark.usefixtures("ros_domain")
+def test_ctrl_c_while_a_node_starts_ends_quietly():
+    done = _run(_INTERRUPTED)
+    assert done.returncode == 0, done.stderr
+    assert "Traceback" not in done.stderr
+    assert "built" not in done.stdout  # it never got past the dead context
+
+
+@pytest.mark.usefixtures("ros_domain")
+def test_bad_setting_is_one_line_and_status_2():
+    done = _run(_REFUSED)
+    assert done.returncode == 2
+    assert "[ERROR] period must be > 0 s, got -1.0" in done.stderr
+    assert "Traceback" not in done.stderr
+
+
+@pytest.mark.usefixtures("ros_domain")
+def test_other_errors_while_starting_still_show_their_traceback():
+    done = _run(_BROKEN)
+    assert done.returncode == 1
+    assert "RuntimeError: a bug, not a bad setting" in done.stderr
+    assert "Traceback" in done.stderr
