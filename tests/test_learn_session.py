@@ -175,3 +175,23 @@ def test_learning_again_from_the_records_gives_the_live_maps():
     X, _ = live.dataset.arrays()
     np.testing.assert_array_equal(again.maps.predict_batch(X), live.maps.predict_batch(X))
     assert again.trials_done == 2
+
+
+def test_integral_feedback_waits_for_ki_after_trials():
+    rig = _rig(ki=500.0, ki_after=2)
+    rig.babble(3.0, seed=1)
+    gains = []
+    for _ in range(3):
+        phase = rig.session.begin_trial(1.0, rig.task.sample, rig.kind, getattr(rig.task, "period_s", None))
+        gains.append(phase.controller.fb.ki)
+        rig._run_phase(phase)
+        rig.session.finish_trial(phase)
+    assert gains == [0.0, 0.0, 500.0]
+    # ki still follows a delay read from babbling (the same factor as kp and kv)
+    rig.session.delay_ticks = 2
+    phase = rig.session.begin_trial(1.0, rig.task.sample, rig.kind, getattr(rig.task, "period_s", None))
+    assert phase.controller.fb.ki == pytest.approx(250.0)
+    rig._run_phase(phase)
+    rig.session.finish_trial(phase)
+    with pytest.raises(ValueError, match="ki_after"):
+        dataclasses.replace(FAST, ki_after=-1).validate()

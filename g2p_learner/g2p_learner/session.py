@@ -158,6 +158,9 @@ class LearnerConfig:
     kp_vel: float = field(default=0.0, metadata={"doc": "position error -> velocity (1/s)", "dynamic": True})
     ki: float = field(default=0.0, metadata={"doc": "integral of position error -> acceleration (1/s^3)",
                                              "dynamic": True})
+    ki_after: int = field(default=5, metadata={
+        "doc": "ki acts only after this many trials of the session (while the maps are poor the integral "
+               "winds legs into their stops)", "dynamic": True})
     integral_limit: float = field(default=0.05, metadata={"doc": "bound on the error integral (rad s)",
                                                           "dynamic": True})
     velocity_cutoff_hz: float = field(default=20.0, metadata={"doc": "low-pass of the measured velocity (Hz)",
@@ -243,6 +246,8 @@ class LearnerConfig:
             raise ValueError(f"context_young_steps must be in 0..1000000, got {self.context_young_steps}")
         if not (np.isfinite(self.learning_rate_refine) and 0 <= self.learning_rate_refine < 1):
             raise ValueError(f"learning_rate_refine must be in [0, 1), got {self.learning_rate_refine}")
+        if not 0 <= self.ki_after <= 10_000:
+            raise ValueError(f"ki_after must be in 0..10000, got {self.ki_after}")
         if not 0 <= self.learning_rate_refine_after <= 10_000:
             raise ValueError(f"learning_rate_refine_after must be in 0..10000, got {self.learning_rate_refine_after}")
         if self.resume and not self.checkpoint_dir:
@@ -401,6 +406,8 @@ class LearnerSession:
         check_duration(duration_s, "trial duration")
         phase = _Phase(REFINE, float(duration_s))
         fb = self.feedback_config()
+        if self.trials_done < self.config.ki_after:
+            fb = replace(fb, ki=0.0)
         number = self.trials_done + 1
         recovery_babble = BabbleSchedule(N_TENDONS, self.config.babble(), self.config.seed * 1009 + number)
         ff = self._feedforward_for(sample, period_s) if fb.enabled else None
