@@ -62,7 +62,7 @@ learner:
     kp: 400.0  # position error -> acceleration (1/s^2) (run time)
     kv: 40.0  # velocity error -> acceleration (1/s) (run time)
     kp_vel: 0.0  # position error -> velocity (1/s) (run time)
-    ki: 0.0  # integral of position error -> acceleration (1/s^3) (run time)
+    ki: 500.0  # integral of position error -> acceleration (1/s^3) (run time)
     ki_after: 5  # ki acts only after this many trials of the session (while the maps are poor the integral winds legs into their stops) (run time)
     integral_limit: 0.05  # bound on the error integral (rad s) (run time)
     velocity_cutoff_hz: 20.0  # low-pass of the measured velocity (Hz) (run time)

@@ -156,7 +156,7 @@ class LearnerConfig:
     kp: float = field(default=400.0, metadata={"doc": "position error -> acceleration (1/s^2)", "dynamic": True})
     kv: float = field(default=40.0, metadata={"doc": "velocity error -> acceleration (1/s)", "dynamic": True})
     kp_vel: float = field(default=0.0, metadata={"doc": "position error -> velocity (1/s)", "dynamic": True})
-    ki: float = field(default=0.0, metadata={"doc": "integral of position error -> acceleration (1/s^3)",
+    ki: float = field(default=500.0, metadata={"doc": "integral of position error -> acceleration (1/s^3)",
                                              "dynamic": True})
     ki_after: int = field(default=5, metadata={
         "doc": "ki acts only after this many trials of the session (while the maps are poor the integral "
