@@ -41,10 +41,14 @@ _LEG_OF_JOINT = np.empty(N_JOINTS, dtype=np.int64)
 _LEG_OF_JOINT[_JOINT_IDX.ravel()] = np.repeat(np.arange(len(LEGS)), _JOINT_IDX.shape[1])
 
 
-
 def _smoothstep(s):
     """10 s^3 - 15 s^4 + 6 s^5: 0 -> 1 on [0, 1] with zero slope and curvature at both ends."""
     return s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+
+
+def _smoothstep_rates(s, T: float):
+    """d/dt and d2/dt2 of :func:`_smoothstep` at s = t / T."""
+    return 30.0 * s * s * (1.0 - s) ** 2 / T, 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / (T * T)
 
 
 @dataclass(frozen=True)
@@ -228,8 +232,7 @@ class TrialController:
             return q, qd, qdd
         s = min((t_s - self.duration_s) / Te, 1.0)
         beta = _smoothstep(s)
-        dbeta = 30.0 * s * s * (1.0 - s) ** 2 / Te
-        ddbeta = 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / (Te * Te)
+        dbeta, ddbeta = _smoothstep_rates(s, Te)
         d = self.centre - q
         return (q + beta * d, (1.0 - beta) * qd + dbeta * d,
                 (1.0 - beta) * qdd - 2.0 * dbeta * qd + ddbeta * d)
@@ -249,9 +252,8 @@ class TrialController:
         s = np.clip((t_s - self._blend_t0) / T, 0.0, 1.0)
         # b(s) = 1 - (10 s^3 - 15 s^4 + 6 s^5): 1 -> 0 with zero slope and curvature at both ends.
         b = 1.0 - _smoothstep(s)
-        db = -30.0 * s * s * (1.0 - s) ** 2 / T
-        ddb = -60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / (T * T)
-        return q + b * self._offset, qd + db * self._offset, qdd + ddb * self._offset
+        rise, curve = _smoothstep_rates(s, T)
+        return q + b * self._offset, qd - rise * self._offset, qdd - curve * self._offset
 
     def step(self, t_s: float, q_measured: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """One tick.
