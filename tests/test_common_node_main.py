@@ -10,9 +10,9 @@ import textwrap
 import pytest
 
 # A node whose construction is interrupted half-way. Ctrl-C arrives while the constructor is
-# inside a call that does not let the KeyboardInterrupt out (here swallowed on purpose; in the
-# learner, a torch or DDS call under way), rclpy's own handler has shut the context down, and the
-# constructor goes on to create a publisher on the dead context, which raises RCLError.
+# inside a call that does not let the KeyboardInterrupt out (here swallowed on purpose, to reach
+# this path every time), rclpy's own handler has shut the context down, and the constructor goes
+# on to create a publisher on the dead context, which raises RCLError.
 _INTERRUPTED = textwrap.dedent("""
     import os, signal, sys, time
     from rclpy.node import Node
@@ -33,31 +33,21 @@ _INTERRUPTED = textwrap.dedent("""
     sys.exit(run_node(Slow))
 """)
 
-_REFUSED = textwrap.dedent("""
-    import sys
-    from rclpy.node import Node
-    from g2p_common.node_main import run_node
 
-    class Refused(Node):
-        def __init__(self):
-            super().__init__("refused")
-            raise ValueError("period must be > 0 s, got -1.0")
+def _raising(exc: str) -> str:
+    """A node process whose constructor raises ``exc`` (Python source)."""
+    return textwrap.dedent(f"""
+        import sys
+        from rclpy.node import Node
+        from g2p_common.node_main import run_node
 
-    sys.exit(run_node(Refused))
-""")
+        class Starting(Node):
+            def __init__(self):
+                super().__init__("starting")
+                raise {exc}
 
-_BROKEN = textwrap.dedent("""
-    import sys
-    from rclpy.node import Node
-    from g2p_common.node_main import run_node
-
-    class Broken(Node):
-        def __init__(self):
-            super().__init__("broken")
-            raise RuntimeError("a bug, not a bad setting")
-
-    sys.exit(run_node(Broken))
-""")
+        sys.exit(run_node(Starting))
+    """)
 
 
 def _run(code: str) -> subprocess.CompletedProcess:
@@ -74,7 +64,7 @@ def test_ctrl_c_while_a_node_starts_ends_quietly():
 
 @pytest.mark.usefixtures("ros_domain")
 def test_bad_setting_is_one_line_and_status_2():
-    done = _run(_REFUSED)
+    done = _run(_raising('ValueError("period must be > 0 s, got -1.0")'))
     assert done.returncode == 2
     assert "[ERROR] period must be > 0 s, got -1.0" in done.stderr
     assert "Traceback" not in done.stderr
@@ -82,7 +72,7 @@ def test_bad_setting_is_one_line_and_status_2():
 
 @pytest.mark.usefixtures("ros_domain")
 def test_other_errors_while_starting_still_show_their_traceback():
-    done = _run(_BROKEN)
+    done = _run(_raising('RuntimeError("a bug, not a bad setting")'))
     assert done.returncode == 1
     assert "RuntimeError: a bug, not a bad setting" in done.stderr
     assert "Traceback" in done.stderr
