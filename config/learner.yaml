@@ -34,6 +34,7 @@ learner:
     context_memory: 3  # trials whose held-out loss (and RMSE) make a condition's usual (run time)
     context_rmse_ratio: 1.5  # a stored condition tried after a change is taken back within this times its usual RMSE (run time)
     context_keep_babble: true  # babbling keeps its weight in every condition (not part of the other conditions' share) (run time)
+    context_rmse_change: 3.0  # a trial run more than this times worse (RMSE) than its condition's usual says the plant changed at half context_ratio (0 = the held-out loss alone) (run time)
     task_memory_gain: 0.25  # trial-to-trial memory of the task (g2p_learner.task_memory): share of a trial's feedback term, by phase of the cycle, added to the maps' acceleration input of the next trials (0 = off) (run time)
     task_memory_after: 5  # task memory: used and learned only after this many trials (while the maps still change fast it would count twice what they learn) (run time)
     task_memory_lead: 2  # task memory: the feedback of tick i goes to the feedforward of tick i - lead (run time)

@@ -121,6 +121,23 @@ def test_a_tried_condition_that_runs_the_task_as_well_as_before_is_taken_back():
     assert lib.rmses[0] == [0.010, 0.010, 0.010, 0.014] and lib.rmses[1] == [0.010, 0.010]
 
 
+@pytest.mark.parametrize("gain, rmse, rmse_change, changed", [
+    (1.05, 0.05, 3.0, True),  # predicted 2.5 x worse than usual (under ratio 3, over half of it), run 5 x worse
+    (1.05, 0.02, 3.0, False),  # run only 2 x worse
+    (1.02, 0.05, 3.0, False),  # run 5 x worse but predicted as usual (1.3 x): a bad trial, not another body
+    (1.05, 0.05, 0.0, False),  # the second sign off
+])
+def test_a_trial_run_far_worse_than_usual_says_a_change_at_half_the_ratio(gain, rmse, rmse_change, changed):
+    lib, maps = ContextLibrary(), _trained_maps()
+    for seed in (1, 2, 3):
+        maps, _ = _assign(lib, maps, seed, 1.0, rmse=0.01)
+    config = ContextConfig(**{**ON.__dict__, "rmse_change": rmse_change})
+    _, a = _assign(lib, maps, 4, gain, config, rmse=rmse)
+    assert ON.ratio / 2 < a.ratio < ON.ratio if gain == 1.05 else a.ratio < ON.ratio / 2
+    assert a.new is changed and lib.current == int(changed)
+    assert ("RMSE 5.0x the usual" in a.describe()) is changed
+
+
 def _early(lib, maps, seed, gain, config=ON):
     return lib.propose_early(maps, *_trial_pairs(seed, gain), np.ones((N_LEGS, 600), bool), config)
 
@@ -150,6 +167,17 @@ def test_a_change_seen_mid_trial_lets_a_stored_condition_run_the_rest():
     assert lib.labels == [0, 0, 0, 1, 1, 1, TRANSITION, 0]
     with pytest.raises(ValueError, match="switch"):
         lib.pending_part(0.05)
+
+
+def test_a_part_run_far_worse_than_usual_says_a_change_mid_trial_at_half_the_ratio():
+    lib, maps = _two_conditions()  # condition 1's usual RMSE 0.01
+    X, Y = _trial_pairs(21, 2.02)  # predicted about 2.3 x worse than usual: under ratio 3, over half of it
+    mask = np.ones((N_LEGS, 600), bool)
+    assert lib.propose_early(maps, X, Y, mask, ON) is None
+    assert lib.propose_early(maps, X, Y, mask, ON, rmse=0.02) is None  # run 2 x worse: not enough
+    p = lib.propose_early(maps, X, Y, mask, ON, rmse=0.05)
+    assert p.context == 0 and ON.ratio / 2 < p.ratio < ON.ratio
+    assert p.describe().endswith("RMSE 5.0x the usual)") and lib.current == 1  # (a proposal changes nothing)
 
 
 def test_a_mid_trial_try_that_fails_starts_a_new_condition_with_the_whole_trial():
@@ -243,7 +271,8 @@ def test_library_saves_and_loads(tmp_path):
 
 @pytest.mark.parametrize("changes, match", [
     ({"ratio": 1.0}, "ratio"), ({"share": 0.0}, "share"), ({"max_contexts": 0}, "max_contexts"),
-    ({"memory": 0}, "memory"), ({"ratio": float("nan")}, "ratio"),
+    ({"memory": 0}, "memory"), ({"ratio": float("nan")}, "ratio"), ({"rmse_change": 0.5}, "rmse_change"),
+    ({"rmse_change": float("inf")}, "rmse_change"),
 ])
 def test_bad_library_settings_refused(changes, match):
     with pytest.raises(ValueError, match=match):

@@ -10,10 +10,11 @@ one set of maps per *condition* of the plant. After each trial it asks whether t
 ran the trial still predict what was recorded as well as they predicted their own recent
 trials: the held-out loss (per leg, the median squared error of the maps on the trial's pairs,
 before training on them), against their usual loss. More than ``ratio`` times the usual on any
-leg means the plant changed. Then, if other conditions are stored, the one that predicts the
-trial best runs the next trial on trial: if it runs it about as well as its own trials
-(``rmse_ratio``), that body is back and its maps go on from where they were; if not, or with
-nothing stored, the change is new and a new condition starts.
+leg means the plant changed; so does more than half of that when the trial also ran far worse
+than the condition's usual trials (``rmse_change`` times their RMSE). Then, if other conditions
+are stored, the one that predicts the trial best runs the next trial on trial: if it runs it
+about as well as its own trials (``rmse_ratio``), that body is back and its maps go on from
+where they were; if not, or with nothing stored, the change is new and a new condition starts.
 Training then weighs the current condition's data fully and everything else (the babbling,
 other conditions' trials) at ``share`` of that in total, so the maps follow the current body
 within a few trials, and another condition's maps are kept as they were, ready when that
@@ -59,6 +60,11 @@ class ContextConfig:
         keep_babble: babbling keeps its own weight (``babble_weight``) in every condition
             instead of counting among the other conditions' data: it is what covers the space
             off the task's path.
+        rmse_change: a trial whose RMSE is more than this times its condition's usual RMSE says
+            the plant changed at half the held-out ``ratio`` (0: the held-out loss alone). Maps
+            that have adapted to one body and meet another can predict its trial only a few times
+            worse than their own while they run it many times worse; a leg stuck at a stop makes
+            a bad trial too, but is left out of the held-out loss.
     """
 
     enabled: bool = False
@@ -68,6 +74,7 @@ class ContextConfig:
     memory: int = 3
     rmse_ratio: float = 1.5
     keep_babble: bool = True
+    rmse_change: float = 3.0
 
     def validate(self) -> None:
         if not (np.isfinite(self.ratio) and self.ratio > 1.0):
@@ -80,6 +87,8 @@ class ContextConfig:
             raise ValueError(f"context memory must be in 1..100, got {self.memory}")
         if not (np.isfinite(self.rmse_ratio) and self.rmse_ratio >= 1.0):
             raise ValueError(f"context rmse_ratio must be >= 1, got {self.rmse_ratio}")
+        if not (np.isfinite(self.rmse_change) and (self.rmse_change == 0.0 or self.rmse_change >= 1.0)):
+            raise ValueError(f"context rmse_change must be 0 (off) or >= 1, got {self.rmse_change}")
 
 
 @dataclass
@@ -91,9 +100,12 @@ class Assignment:
     probe: bool = False  # the plant changed; the next trial tries this stored condition
     recognised: bool = False  # a tried stored condition ran the trial as well as its own: it is back
     ratio: float = float("nan")  # worst leg's held-out loss over the usual loss of the maps that ran it
+    worse: float = float("nan")  # the trial's RMSE over its condition's usual RMSE, when that decided a change
 
     def describe(self) -> str:
         ratio = "" if not np.isfinite(self.ratio) else f" (held-out loss {self.ratio:.1f}x the usual)"
+        if np.isfinite(self.worse):
+            ratio = ratio[:-1] + f", RMSE {self.worse:.1f}x the usual)"
         if self.new:
             return f"plant changed{ratio}: new condition {self.context}"
         if self.probe:
@@ -112,6 +124,11 @@ class EarlySwitch:
     maps: InverseMaps  # that condition's maps, ready to run
     backup: dict  # its stored state, to put back if the try fails
     snapshot: dict  # the state of the maps in use, to store
+    worse: float = float("nan")  # the part's RMSE over the usual RMSE, when that made the change
+
+    def describe(self) -> str:
+        worse = f", RMSE {self.worse:.1f}x the usual" if np.isfinite(self.worse) else ""
+        return f"plant changed (held-out loss {self.ratio:.1f}x the usual{worse})"
 
 
 class ContextLibrary:
@@ -170,7 +187,7 @@ class ContextLibrary:
         if not config.enabled:
             return maps, Assignment(self.current)
         mask = _some_mask(mask)
-        loss, ratio, changed = self._judge(maps, X, Y, mask, config, stuck_legs)
+        loss, ratio, changed, worse = self._judge(maps, X, Y, mask, config, stuck_legs, rmse)
         probe, self.probe = self.probe, None
         if probe is not None and changed:
             usual_rmse = self.usual_rmse(self.current, config.memory)
@@ -207,22 +224,24 @@ class ContextLibrary:
             # trial gone wrong (legs stuck, babbling free) would otherwise weigh as much as a
             # trial of its own.
             self.labels[seg] = TRANSITION
-            return out, Assignment(best, probe=True, ratio=ratio)
+            return out, Assignment(best, probe=True, ratio=ratio, worse=worse)
         if self.count >= config.max_contexts:
-            return maps, Assignment(self.current, ratio=ratio)
+            return maps, Assignment(self.current, ratio=ratio, worse=worse)
         target = max(self.losses) + 1
         self.losses[target], self.rmses[target] = [], []
         self.stored[self.current] = _snapshot(maps)
         self.current = self.labels[seg] = target
-        return InverseMaps.from_state(_snapshot(maps)), Assignment(target, new=True, ratio=ratio)
+        return InverseMaps.from_state(_snapshot(maps)), Assignment(target, new=True, ratio=ratio, worse=worse)
 
     def propose_early(self, maps: InverseMaps, X: np.ndarray, Y: np.ndarray, mask: np.ndarray,
-                      config: ContextConfig, stuck_legs: np.ndarray | None = None) -> EarlySwitch | None:
+                      config: ContextConfig, stuck_legs: np.ndarray | None = None,
+                      rmse: float = float("nan")) -> EarlySwitch | None:
         """Mid-trial: whether the trial's first part (pairs X, Y), run by ``maps``, shows a change.
 
         The same test as after a trial (held-out loss against the usual loss of the maps that
-        ran it). On a change with conditions stored, the proposal is that the one that predicts
-        the part best runs the rest of the trial, which is then its try (:meth:`assign` judges
+        ran it, and ``rmse``, the part's RMSE over the last half of it, against the usual RMSE).
+        On a change with conditions stored, the proposal is that the one that predicts the part
+        best runs the rest of the trial, which is then its try (:meth:`assign` judges
         it when the trial is appended). The library is not changed here (this may run beside
         the control loop); :meth:`take_early` makes the switch. Without a change, with nothing
         stored or while a condition is being tried: None (a new body is only started after a
@@ -231,10 +250,10 @@ class ContextLibrary:
         if not config.enabled or not self.stored or self.probe is not None:
             return None
         mask = _some_mask(mask)
-        _, ratio, changed = self._judge(maps, X, Y, mask, config, stuck_legs)
+        _, ratio, changed, worse = self._judge(maps, X, Y, mask, config, stuck_legs, rmse)
         if not changed:
             return None
-        return self._propose(maps, X, Y, mask, ratio)
+        return self._propose(maps, X, Y, mask, ratio, worse)
 
     def take_early(self, proposal: EarlySwitch) -> InverseMaps:
         """Make a proposal of :meth:`propose_early` the library's state; returns the maps to run with.
@@ -253,21 +272,31 @@ class ContextLibrary:
         self.labels.append(TRANSITION)
 
     def _judge(self, maps: InverseMaps, X: np.ndarray, Y: np.ndarray, mask: np.ndarray, config: ContextConfig,
-               stuck_legs: np.ndarray | None) -> tuple[np.ndarray, float, bool]:
-        """(per-leg held-out loss, worst judged leg's ratio to the usual, whether that says a change)."""
+               stuck_legs: np.ndarray | None, rmse: float = float("nan")) -> tuple[np.ndarray, float, bool, float]:
+        """(per-leg held-out loss, worst judged leg's ratio to the usual, whether the trial says a change,
+        the trial's RMSE over the condition's usual if that RMSE made the change, else NaN)."""
         loss = _per_leg_loss(maps, X, Y, mask)
         usual = self.usual(self.current, config.memory)
         judged = np.ones(len(loss), dtype=bool)
         if stuck_legs is not None and not np.all(stuck_legs):
             judged = ~np.asarray(stuck_legs, dtype=bool)
-        ratio = float("nan") if usual is None else float(np.max((loss / np.maximum(usual, 1e-12))[judged]))
-        return loss, ratio, usual is not None and ratio > config.ratio
+        if usual is None:
+            return loss, float("nan"), False, float("nan")
+        ratio = float(np.max((loss / np.maximum(usual, 1e-12))[judged]))
+        if ratio > config.ratio:
+            return loss, ratio, True, float("nan")
+        usual_rmse = self.usual_rmse(self.current, config.memory)
+        if config.rmse_change > 0 and ratio > config.ratio / 2 and usual_rmse is not None and np.isfinite(rmse):
+            worse = rmse / max(usual_rmse, 1e-12)
+            if worse > config.rmse_change:
+                return loss, ratio, True, worse
+        return loss, ratio, False, float("nan")
 
     def _propose(self, maps: InverseMaps, X: np.ndarray, Y: np.ndarray, mask: np.ndarray,
-                 ratio: float) -> EarlySwitch:
+                 ratio: float, worse: float = float("nan")) -> EarlySwitch:
         """A try of the stored condition that predicts X, Y best, in place of ``maps`` (nothing changed yet)."""
         best, best_maps = self._best_stored(X, Y, mask)
-        return EarlySwitch(best, ratio, best_maps, copy.deepcopy(self.stored[best]), _snapshot(maps))
+        return EarlySwitch(best, ratio, best_maps, copy.deepcopy(self.stored[best]), _snapshot(maps), worse)
 
     def _start_try(self, proposal: EarlySwitch, pending: list[int], rmse: float) -> InverseMaps:
         """Make the proposed stored condition the current one, on trial; store the maps it replaces."""

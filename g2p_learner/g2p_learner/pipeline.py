@@ -195,7 +195,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"learner": dataclasses.asdict(learner), "plant": dataclasses.asdict(plant),
-                       "rmse_deg": rm, "babble_loss": b.train_loss,
+                       "rmse_deg": rm, "joint_rmse_deg": [np.degrees(o.rmse).tolist() for o in results],
+                       "babble_loss": b.train_loss,
                        "train_s": [o.train_seconds for o in results], "wall_s": wall, "oracle_deg": oracle},
                       f, indent=1)
     return 0

@@ -107,6 +107,9 @@ class LearnerConfig:
     context_keep_babble: bool = field(default=True, metadata={
         "doc": "babbling keeps its weight in every condition (not part of the other conditions' share)",
         "dynamic": True})
+    context_rmse_change: float = field(default=3.0, metadata={
+        "doc": "a trial run more than this times worse (RMSE) than its condition's usual says the plant changed "
+               "at half context_ratio (0 = the held-out loss alone)", "dynamic": True})
     task_memory_gain: float = field(default=0.25, metadata={
         "doc": "trial-to-trial memory of the task (g2p_learner.task_memory): share of a trial's feedback term, by "
                "phase of the cycle, added to the maps' acceleration input of the next trials (0 = off)",
@@ -219,7 +222,8 @@ class LearnerConfig:
 
     def context_config(self) -> ContextConfig:
         return ContextConfig(self.contexts, self.context_ratio, self.context_share, self.max_contexts,
-                             self.context_memory, self.context_rmse_ratio, self.context_keep_babble)
+                             self.context_memory, self.context_rmse_ratio, self.context_keep_babble,
+                             self.context_rmse_change)
 
     def validate(self) -> None:
         """Raise ValueError with the reason for any setting that cannot work."""
@@ -516,7 +520,7 @@ class LearnerSession:
             except ValueError:
                 return  # too few ticks so far to differentiate: judged after the trial as usual
             phase.proposal = self.contexts.propose_early(self.maps, X, Y, self.dataset.free_mask(X),
-                                                         self.config.context_config(), stuck)
+                                                         self.config.context_config(), stuck, phase.switch_rmse)
 
         if not self.background_checks:
             look()
@@ -535,8 +539,8 @@ class LearnerSession:
             mine = self.memory.get(p.context)
             phase.controller.feedforward = mine if mine is not None and mine.matches(ff.key, ff.period_s) \
                 else Feedforward(ff.key, ff.period_s, self.dt_s)
-        self.log(f"trial {self.trials_done + 1}, {elapsed_s:.2f} s in: plant changed (held-out loss "
-                 f"{p.ratio:.1f}x the usual): stored condition {p.context} runs the rest of the trial")
+        self.log(f"trial {self.trials_done + 1}, {elapsed_s:.2f} s in: {p.describe()}: stored condition "
+                 f"{p.context} runs the rest of the trial")
 
     def recorded_phase(self, mode: int, ticks, duration_s: float, kind: str = "", feedback: bool = False) -> _Phase:
         """A finished phase rebuilt from recorded ticks, for :meth:`finish_babble` / :meth:`finish_trial`.
