@@ -361,8 +361,18 @@ def test_session_switches_maps_mid_trial_and_splits_the_record(background):
     X, _ = session.dataset.arrays()
     stored = InverseMaps.from_state(lib.stored[1]).predict_batch(X)
     n_seg = len(session.dataset.segments)
+    parts = []
+    propose = lib.propose_early
+
+    def look(*args, **kwargs):  # the library's own look, recording the part's RMSE it was given
+        parts.append(args[6] if len(args) > 6 else kwargs.get("rmse"))
+        return propose(*args, **kwargs)
+
+    lib.propose_early = look
     out = rig.refine(1, 2.0)[0]
     assert any("s in: plant changed" in line and "stored condition 1" in line for line in lines)
+    # The look had the RMSE of the part so far (its last half), for the second sign.
+    assert len(parts) == 1 and np.isfinite(parts[0]) and 0 < parts[0] < 0.5
     segs = session.dataset.segments[n_seg:]
     assert [(s.kind, s.index) for s in segs] == [("trial", 2), ("trial", 2)]
     # The look starts at the first tick 1 s in; the switch is at the first tick after it ends.
