@@ -1,4 +1,6 @@
 """The condition library: which maps a trial belongs to, new conditions, return, weights, save/load."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -131,7 +133,7 @@ def test_a_trial_run_far_worse_than_usual_says_a_change_at_half_the_ratio(gain, 
     lib, maps = ContextLibrary(), _trained_maps()
     for seed in (1, 2, 3):
         maps, _ = _assign(lib, maps, seed, 1.0, rmse=0.01)
-    config = ContextConfig(**{**ON.__dict__, "rmse_change": rmse_change})
+    config = dataclasses.replace(ON, rmse_change=rmse_change)
     _, a = _assign(lib, maps, 4, gain, config, rmse=rmse)
     assert ON.ratio / 2 < a.ratio < ON.ratio if gain == 1.05 else a.ratio < ON.ratio / 2
     assert a.new is changed and lib.current == int(changed)
@@ -286,8 +288,6 @@ def test_shapes_of_the_stand_in():
 
 def test_session_keeps_the_library_in_its_checkpoint(tmp_path):
     """Over the in-process rig (MuJoCo plant, tension PI): conditions survive a checkpoint."""
-    import dataclasses
-
     from g2p_learner.pipeline import InProcessRig
     from g2p_learner.session import LearnerConfig, LearnerSession
     from quad_sim_driver.plant import PlantConfig
@@ -316,8 +316,6 @@ def test_session_keeps_the_library_in_its_checkpoint(tmp_path):
 
 def test_a_checkpoint_with_one_condition_keeps_its_usual_loss(tmp_path):
     """Resumed before any change, the library still knows the loss a change is measured against."""
-    import dataclasses
-
     from g2p_learner.pipeline import InProcessRig
     from g2p_learner.session import LearnerConfig, LearnerSession
     from quad_sim_driver.plant import PlantConfig
@@ -402,8 +400,6 @@ def test_a_leg_that_got_stuck_does_not_make_a_change():
 
 
 def test_a_young_condition_gets_more_training_steps():
-    import dataclasses
-
     from g2p_learner.dataset import Segment
     from g2p_learner.session import LearnerConfig, LearnerSession
 
@@ -434,8 +430,6 @@ def test_a_young_condition_gets_more_training_steps():
 
 
 def test_a_new_condition_retrains_at_the_first_step_size_until_it_has_trials_of_its_own():
-    import dataclasses
-
     from g2p_learner.dataset import Segment
     from g2p_learner.session import LearnerConfig, LearnerSession
 

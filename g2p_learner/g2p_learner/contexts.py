@@ -103,9 +103,7 @@ class Assignment:
     worse: float = float("nan")  # the trial's RMSE over its condition's usual RMSE, when that decided a change
 
     def describe(self) -> str:
-        ratio = "" if not np.isfinite(self.ratio) else f" (held-out loss {self.ratio:.1f}x the usual)"
-        if np.isfinite(self.worse):
-            ratio = ratio[:-1] + f", RMSE {self.worse:.1f}x the usual)"
+        ratio = _evidence(self.ratio, self.worse)
         if self.new:
             return f"plant changed{ratio}: new condition {self.context}"
         if self.probe:
@@ -127,8 +125,7 @@ class EarlySwitch:
     worse: float = float("nan")  # the part's RMSE over the usual RMSE, when that made the change
 
     def describe(self) -> str:
-        worse = f", RMSE {self.worse:.1f}x the usual" if np.isfinite(self.worse) else ""
-        return f"plant changed (held-out loss {self.ratio:.1f}x the usual{worse})"
+        return f"plant changed{_evidence(self.ratio, self.worse)}"
 
 
 class ContextLibrary:
@@ -397,6 +394,14 @@ class ContextLibrary:
         if len(lib.labels) != n_segments:
             raise ValueError(f"{path} labels {len(lib.labels)} segments, the data set has {n_segments}")
         return lib
+
+
+def _evidence(ratio: float, worse: float) -> str:
+    """" (held-out loss 3.8x the usual[, RMSE 4.8x the usual])", or "" without a ratio."""
+    if not np.isfinite(ratio):
+        return ""
+    rmse = f", RMSE {worse:.1f}x the usual" if np.isfinite(worse) else ""
+    return f" (held-out loss {ratio:.1f}x the usual{rmse})"
 
 
 def _some_mask(mask: np.ndarray) -> np.ndarray:
