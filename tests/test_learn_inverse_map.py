@@ -47,6 +47,27 @@ def test_learns_a_synthetic_map_far_better_than_the_mean():
     assert pred.shape == Y.shape and pred.min() >= 0 and pred.max() <= 1
 
 
+@pytest.mark.parametrize("hidden_activation", inverse_map.HIDDEN_ACTIVATIONS)
+@pytest.mark.parametrize("output_activation", ["linear", "sigmoid"])
+def test_hand_written_gradients_equal_autograd(hidden_activation, output_activation):
+    X, Y = _synthetic(300, seed=3)
+    maps = InverseMaps(MapConfig(hidden=16, hidden_activation=hidden_activation,
+                                 output_activation=output_activation), seed=1)
+    maps.fit_scaler(X)
+    xs = torch.as_tensor((X - maps.x_mean[:, None, :]) / maps.x_std[:, None, :], dtype=torch.float32)
+    ys = torch.as_tensor(Y, dtype=torch.float32)
+    # Uneven weights per leg, some zero: each leg's weights scale only its own gradient.
+    ws = torch.as_tensor(np.random.default_rng(4).uniform(0, 2, size=(4, 300)) * (np.arange(300) % 7 != 0),
+                         dtype=torch.float32)
+    params = list(maps.params.values())
+    expected = torch.autograd.grad(maps._batch_loss(xs, ys, ws), params)
+    maps._set_gradients(xs, ys, ws)
+    for name, p, g in zip(maps.params, params, expected, strict=True):
+        assert p.grad.shape == p.shape, name
+        torch.testing.assert_close(p.grad, g, rtol=1e-5, atol=1e-7, msg=name)
+        assert g.abs().max() > 1e-4, name  # a gradient that is there to compare
+
+
 def test_warm_start_continues_and_lowers_the_loss():
     X, Y = _synthetic()
     maps = InverseMaps(MapConfig(hidden=16, epochs_babble=2, batch_size=128), seed=0)
