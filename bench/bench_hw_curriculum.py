@@ -140,8 +140,10 @@ class Probe:
         self._thread.start()
 
     def _spin(self) -> None:
+        from g2p_common.executor import spin_once_guarded
+
         while self._running and self.context.ok():
-            self._executor.spin_once(timeout_sec=0.05)
+            spin_once_guarded(self._executor, 0.05)  # call() destroys its client from the main thread
 
     def _on_diag(self, msg) -> None:
         for st in msg.status:

@@ -199,13 +199,15 @@ def main() -> int:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
+    from g2p_common.executor import spin_once_guarded
     from g2p_msgs.srv import Babble, Refine
 
     rclpy.init(args=[])
     node = rclpy.create_node("bench_learning")
     ex = SingleThreadedExecutor()
     ex.add_node(node)
-    spin = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05) for _ in iter(lambda: rclpy.ok(), False)],
+    # _call() and _sim_now() destroy their entities from this thread while that one spins.
+    spin = threading.Thread(target=lambda: [spin_once_guarded(ex, 0.05) for _ in iter(lambda: rclpy.ok(), False)],
                             daemon=True)
     spin.start()
     try:

@@ -11,6 +11,8 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
+from g2p_common.executor import spin_once_guarded
+
 
 class TestNode:
     """A node spun in a background thread; use as a context manager.
@@ -35,7 +37,8 @@ class TestNode:
 
     def _spin(self) -> None:
         while self._running and self.context.ok():
-            self.executor.spin_once(timeout_sec=0.05)
+            # collect() and call() destroy their entities from the test's thread while this one spins.
+            spin_once_guarded(self.executor, 0.05)
 
     def __enter__(self) -> TestNode:
         return self

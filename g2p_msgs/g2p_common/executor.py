@@ -12,7 +12,8 @@ about eight callbacks).
 """
 from __future__ import annotations
 
-from rclpy.executors import ExternalShutdownException
+from rclpy.exceptions import InvalidHandle
+from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
@@ -48,3 +49,22 @@ class SlicedEventsExecutor:
 
     def shutdown(self) -> None:
         self._executor.shutdown()
+
+
+def spin_once_guarded(executor: Executor, timeout_sec: float) -> bool:
+    """One ``executor.spin_once`` that survives an entity another thread destroyed meanwhile.
+
+    rclpy's executor (this Jazzy) first lists a node's waitables, then adds each to its wait
+    set. A subscription or client that another thread destroys in between leaves its QoS event
+    handlers in that list, and adding them raises ``InvalidHandle`` (ros2/rclpy#1284), which ends
+    a thread that spins the node for a caller who creates and destroys entities as it goes. The
+    node no longer holds the entity by then, so the next turn does not see it.
+
+    Returns:
+        False for a turn that met a destroyed entity (and ran no callback), True otherwise.
+    """
+    try:
+        executor.spin_once(timeout_sec=timeout_sec)
+    except InvalidHandle:
+        return False
+    return True
