@@ -111,6 +111,17 @@ def test_weights_steer_the_fit():
     assert maps.loss(X[:, :1500], Y2[:, :1500]) < maps.loss(X[:, 1500:], Y2[:, 1500:])
 
 
+def test_the_loss_a_fit_reports_is_the_weighted_loss_over_all_its_data():
+    X, Y = _synthetic(20000)  # more than one block of the loss pass
+    w = np.random.default_rng(5).uniform(0.0, 3.0, size=(4, 20000))
+    w[2, :15000] = 0.0  # one leg with most of its samples left out
+    maps = InverseMaps(SMALL, seed=2)
+    maps.fit_scaler(X)
+    reported, _ = maps.fit(X, Y, w, epochs=1)
+    assert reported == pytest.approx(maps.loss(X, Y, w), rel=1e-5)
+    assert reported != pytest.approx(maps.loss(X, Y), rel=1e-3)  # the weights count
+
+
 def test_predict_one_tick_matches_batch_and_torch():
     X, Y = _synthetic(500)
     maps = InverseMaps(SMALL, seed=3)

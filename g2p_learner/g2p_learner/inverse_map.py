@@ -247,8 +247,7 @@ class InverseMaps:
                 step += 1
         self.trained = True
         self._refresh_numpy()
-        mse = self.loss(X, Y, w)
-        return mse, time.perf_counter() - t0
+        return self._training_loss(xs, ys, ws), time.perf_counter() - t0
 
     def set_config(self, config: MapConfig) -> None:
         """Take new training and run-time settings; the architecture must stay the same.
@@ -281,6 +280,16 @@ class InverseMaps:
         reach its own network)."""
         err = ((self._forward(xs) - ys) ** 2).mean(dim=2)  # (4, b)
         return ((err * ws).sum(dim=1) / ws.sum(dim=1).clamp_min(1e-12)).sum()
+
+    def _training_loss(self, xs: torch.Tensor, ys: torch.Tensor, ws: torch.Tensor) -> float:
+        """:meth:`loss` on the tensors the fit already built, in float32 and in blocks: cheaper
+        than the float64 pass of :meth:`loss`, and equal to it to about 1e-6 relative."""
+        num = torch.zeros(N_LEGS, dtype=torch.float64)
+        with torch.no_grad():
+            for a in range(0, xs.shape[1], 8192):
+                err = ((self._forward(xs[:, a:a + 8192]) - ys[:, a:a + 8192]) ** 2).mean(dim=2)
+                num += (err * ws[:, a:a + 8192]).sum(dim=1, dtype=torch.float64)
+        return float((num / ws.sum(dim=1, dtype=torch.float64).clamp_min(1e-12)).mean())
 
     def _set_gradients(self, xs: torch.Tensor, ys: torch.Tensor, ws: torch.Tensor) -> None:
         """The gradient of :meth:`_batch_loss` into each parameter's ``.grad``, written out by hand.
