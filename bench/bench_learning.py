@@ -14,6 +14,7 @@ dynamics (see g2p_learner.oracle), on the same plant settings.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import re
@@ -76,18 +77,28 @@ def _stop(proc: subprocess.Popen) -> None:
 def _call(node, srv_type, name: str, request, timeout_s: float):
     """Call a service and wait for the answer (``request`` None: only wait for the service)."""
     client = node.create_client(srv_type, name)
-    if not client.wait_for_service(timeout_sec=60.0):
-        raise SystemExit(f"service {name} did not appear; see the node logs")
+    deadline = time.monotonic() + 60.0
+    while not client.wait_for_service(timeout_sec=1.0):
+        _check_alive(node)
+        if time.monotonic() > deadline:
+            raise SystemExit(f"service {name} did not appear; see the node logs")
     if request is None:
         node.destroy_client(client)
         return None
     future = client.call_async(request)
     deadline = time.monotonic() + timeout_s
     while not future.done():
+        _check_alive(node)
         if time.monotonic() > deadline:
             raise SystemExit(f"{name} did not answer within {timeout_s:.0f} s")
         time.sleep(0.05)
     return future.result()
+
+
+def _check_alive(node) -> None:
+    """Stop waiting once Ctrl-C or SIGTERM has shut rclpy down (its handlers take both signals)."""
+    if not node.context.ok():
+        raise SystemExit("interrupted: stopping the graph")
 
 
 def _sim_now(node) -> tuple[float, float]:
@@ -103,6 +114,7 @@ def _sim_now(node) -> tuple[float, float]:
         Clock, "/clock", lambda m: got.append((m.clock.sec + m.clock.nanosec * 1e-9, time.monotonic())), 10)
     deadline = time.monotonic() + 30.0
     while not got:
+        _check_alive(node)
         if time.monotonic() > deadline:
             raise SystemExit("no /clock within 30 s: is the driver ticking? see the node logs")
         time.sleep(0.002)
@@ -197,7 +209,7 @@ def main() -> int:
                    work / "learner.log", env),
         ]
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     from g2p_common.executor import spin_once_guarded
     from g2p_msgs.srv import Babble, Refine
@@ -206,9 +218,13 @@ def main() -> int:
     node = rclpy.create_node("bench_learning")
     ex = SingleThreadedExecutor()
     ex.add_node(node)
-    # _call() and _sim_now() destroy their entities from this thread while that one spins.
-    spin = threading.Thread(target=lambda: [spin_once_guarded(ex, 0.05) for _ in iter(lambda: rclpy.ok(), False)],
-                            daemon=True)
+    def spin_until_shutdown() -> None:
+        # _call() and _sim_now() destroy their entities from the main thread while this one spins.
+        with contextlib.suppress(ExternalShutdownException):  # Ctrl-C: the main thread stops the graph
+            while rclpy.ok():
+                spin_once_guarded(ex, 0.05)
+
+    spin = threading.Thread(target=spin_until_shutdown, daemon=True)
     spin.start()
     try:
         # Wait until the graph ticks (the learner's services are up), then take the start.
