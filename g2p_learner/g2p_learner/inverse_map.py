@@ -287,8 +287,9 @@ class InverseMaps:
         num = torch.zeros(N_LEGS, dtype=torch.float64)
         with torch.no_grad():
             for a in range(0, xs.shape[1], 8192):
-                err = ((self._forward(xs[:, a:a + 8192]) - ys[:, a:a + 8192]) ** 2).mean(dim=2)
-                num += (err * ws[:, a:a + 8192]).sum(dim=1, dtype=torch.float64)
+                block = slice(a, a + 8192)
+                err = ((self._forward(xs[:, block]) - ys[:, block]) ** 2).mean(dim=2)
+                num += (err * ws[:, block]).sum(dim=1, dtype=torch.float64)
         return float((num / ws.sum(dim=1, dtype=torch.float64).clamp_min(1e-12)).mean())
 
     def _set_gradients(self, xs: torch.Tensor, ys: torch.Tensor, ws: torch.Tensor) -> None:
