@@ -62,6 +62,33 @@ def test_stop_all_stops_children_too_newest_first(tmp_path):
         assert not _alive(g)
 
 
+def test_a_stop_right_after_the_start_does_not_wait_forever(tmp_path):
+    """A Ctrl-C right after g2p_start can find the new process before it has made its own
+    process group (setsid): its group does not exist yet. Such a process (here one that never
+    makes its own group, registered as g2p_start registers it) is still stopped, and g2p_stop
+    returns instead of waiting for it."""
+    script = f"""
+    G2P_LOG_DIR={tmp_path}/logs
+    sleep 300 &
+    G2P_NAMES+=(early); G2P_PGIDS+=($!)
+    echo $! >{tmp_path}/pid
+    g2p_stop early
+    echo stopped
+    """
+    proc = _bash(script, tmp_path)
+    try:
+        out, err = proc.communicate(timeout=30)
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # the script and its sleep, should they still run
+        except ProcessLookupError:
+            pass
+        proc.wait(5)
+    assert proc.returncode == 0, err
+    assert "stopped" in out
+    assert not _alive(int((tmp_path / "pid").read_text()))
+
+
 def test_the_reaper_stops_the_nodes_of_a_killed_script(tmp_path):
     script = f"""
     G2P_LOG_DIR={tmp_path}/logs

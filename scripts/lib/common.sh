@@ -60,6 +60,14 @@ _g2p_group_alive() {
   kill -0 -- "-$1" 2>/dev/null
 }
 
+# True while process PID exists and is not a zombie (one that ended, not yet waited for).
+_g2p_running() {
+  local stat
+  stat=$(cat "/proc/$1/stat" 2>/dev/null) || return 1
+  stat=${stat##*) }
+  [ "${stat%% *}" != Z ]
+}
+
 # g2p_start NAME CMD...: start CMD in a new session/process group, stdout+stderr to the log.
 g2p_start() {
   local name=$1; shift
@@ -80,6 +88,13 @@ g2p_stop() {
   i=$(_g2p_index_of "$name") || return 0
   pgid=${G2P_PGIDS[$i]}
   [ -n "$pgid" ] || return 0
+  # A stop right after the start can come before the process has made its own group (setsid):
+  # its group does not exist yet, and it would go on to run while we wait for it. Let it get there.
+  t=0
+  while ! _g2p_group_alive "$pgid" && _g2p_running "$pgid" && [ "$t" -lt 40 ]; do sleep 0.05; t=$((t + 1)); done
+  if ! _g2p_group_alive "$pgid" && _g2p_running "$pgid"; then
+    kill -KILL "$pgid" 2>/dev/null || true  # still not in a group of its own after 2 s
+  fi
   if _g2p_group_alive "$pgid"; then
     kill -INT -- "-$pgid" 2>/dev/null || true
     t=0
