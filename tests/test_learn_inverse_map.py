@@ -49,16 +49,19 @@ def test_learns_a_synthetic_map_far_better_than_the_mean():
 
 @pytest.mark.parametrize("hidden_activation", inverse_map.HIDDEN_ACTIVATIONS)
 @pytest.mark.parametrize("output_activation", ["linear", "sigmoid"])
-def test_hand_written_gradients_equal_autograd(hidden_activation, output_activation):
+@pytest.mark.parametrize("ensemble", [1, 2])
+def test_hand_written_gradients_equal_autograd(hidden_activation, output_activation, ensemble):
     X, Y = _synthetic(300, seed=3)
     maps = InverseMaps(MapConfig(hidden=16, hidden_activation=hidden_activation,
-                                 output_activation=output_activation), seed=1)
+                                 output_activation=output_activation, ensemble=ensemble), seed=1)
     maps.fit_scaler(X)
     xs = torch.as_tensor((X - maps.x_mean[:, None, :]) / maps.x_std[:, None, :], dtype=torch.float32)
     ys = torch.as_tensor(Y, dtype=torch.float32)
     # Uneven weights per leg, some zero: each leg's weights scale only its own gradient.
     ws = torch.as_tensor(np.random.default_rng(4).uniform(0, 2, size=(4, 300)) * (np.arange(300) % 7 != 0),
                          dtype=torch.float32)
+    # Every network of an ensemble gets its leg's data (the fit gives each its own batch order).
+    xs, ys, ws = xs.repeat(ensemble, 1, 1), ys.repeat(ensemble, 1, 1), ws.repeat(ensemble, 1)
     params = list(maps.params.values())
     expected = torch.autograd.grad(maps._batch_loss(xs, ys, ws), params)
     maps._set_gradients(xs, ys, ws)
@@ -191,7 +194,66 @@ def test_load_errors(tmp_path):
     ({"hidden": 0}, "hidden"), ({"hidden_activation": "gelu"}, "hidden_activation"),
     ({"output_activation": "softmax"}, "output_activation"), ({"learning_rate": 0.0}, "learning_rate"),
     ({"batch_size": 0}, "batch_size"), ({"epochs_babble": 0}, "epochs"),
+    ({"ensemble": 0}, "ensemble"), ({"ensemble": 17}, "ensemble"),
 ])
 def test_bad_config_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):
         InverseMaps(MapConfig(**kwargs))
+
+
+def _member(maps: InverseMaps, k: int) -> InverseMaps:
+    """Member k of an ensemble's maps, as maps of its own (same scaler and settings)."""
+    one = InverseMaps(MapConfig(**{**maps.config.__dict__, "ensemble": 1}), seed=0)
+    rows = slice(4 * k, 4 * k + 4)
+    with torch.no_grad():
+        for name, p in one.params.items():
+            p.copy_(maps.params[name][rows])
+    one.x_mean, one.x_std, one.x_lo, one.x_hi = maps.x_mean, maps.x_std, maps.x_lo, maps.x_hi
+    one.fitted_scaler = one.trained = True
+    one._refresh_numpy()
+    return one
+
+
+@pytest.mark.parametrize("output_activation", ["linear", "sigmoid"])
+def test_an_ensemble_answers_with_the_mean_of_its_networks(output_activation):
+    X, Y = _synthetic(3000)
+    cfg = MapConfig(hidden=16, epochs_babble=5, batch_size=128, ensemble=3, output_activation=output_activation,
+                    clip_quantile=0.05)
+    maps = InverseMaps(cfg, seed=0)
+    maps.fit_scaler(X)
+    loss, _ = maps.fit(X, Y)
+    members = [_member(maps, k) for k in range(3)]
+    # The members were trained apart: different weights, different answers.
+    a, b = members[0].predict_batch(X[:, :200]), members[1].predict_batch(X[:, :200])
+    assert np.abs(a - b).max() > 1e-3
+    raw = np.mean([m.predict_batch(X, clip=False) for m in members], axis=0)
+    np.testing.assert_allclose(maps.predict_batch(X, clip=False), raw, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(maps.predict_batch(X), np.clip(raw, 0, 1), rtol=1e-12, atol=1e-12)
+    # One tick: inputs clipped to the babbling range first (a far input), then the mean.
+    x = X[:, 7].copy()
+    x[0, 4] = 1e4
+    xc = np.clip(x, members[0]._np["lo"], members[0]._np["hi"])
+    expected = np.clip(np.mean([m.predict_batch(xc[:, None], clip=False)[:, 0] for m in members], axis=0), 0, 1)
+    np.testing.assert_allclose(maps.predict(x), expected, rtol=1e-10, atol=1e-12)
+    # The loss the fit reports is that of the ensemble's answer.
+    assert loss == pytest.approx(maps.loss(X, Y), rel=1e-4)
+
+
+def test_an_ensemble_learns_and_keeps_its_size_through_save_and_load(tmp_path):
+    X, Y = _synthetic()
+    maps = InverseMaps(MapConfig(hidden=16, epochs_babble=20, batch_size=128, ensemble=3), seed=0)
+    maps.fit_scaler(X)
+    loss, _ = maps.fit(X, Y)
+    baseline = float(((Y - Y.mean(axis=1, keepdims=True)) ** 2).mean())
+    assert loss < 0.05 * baseline
+    maps.save(tmp_path / "maps.pt")
+    back = InverseMaps.load(tmp_path / "maps.pt")
+    assert back.config.ensemble == 3 and back.params["w1"].shape[0] == 12
+    np.testing.assert_array_equal(back.predict_batch(X[:, :500]), maps.predict_batch(X[:, :500]))
+    # Warm-started retraining goes on from the same state in both.
+    maps.fit(X, Y, epochs=1)
+    back.fit(X, Y, epochs=1)
+    np.testing.assert_array_equal(back.predict_batch(X[:, :500]), maps.predict_batch(X[:, :500]))
+    with pytest.raises(ValueError, match="architecture"):
+        maps.set_config(MapConfig(hidden=16, ensemble=2))
+

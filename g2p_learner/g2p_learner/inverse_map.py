@@ -36,6 +36,10 @@ class MapConfig:
 
     Attributes:
         hidden: neurons of the hidden layer.
+        ensemble: networks per leg, each with its own initial weights and mini-batch order,
+            trained on the same data; the leg's map answers with their mean. Where the data
+            are thin (short babbling, poses near the stops) single networks disagree, and
+            their mean is steadier than any one of them.
         hidden_activation: ``tanh``, ``sigmoid`` or ``relu``.
         output_activation: ``linear`` (clipped to 0..1 at use) or ``sigmoid``.
         learning_rate: Adam's step size.
@@ -57,6 +61,7 @@ class MapConfig:
     """
 
     hidden: int = 32
+    ensemble: int = 1
     hidden_activation: str = "tanh"
     output_activation: str = "linear"
     learning_rate: float = 3e-3
@@ -74,6 +79,8 @@ class MapConfig:
         """Raise ValueError with the reason for a setting that cannot work."""
         if not 1 <= self.hidden <= 4096:
             raise ValueError(f"hidden must be in 1..4096, got {self.hidden}")
+        if not 1 <= self.ensemble <= 16:
+            raise ValueError(f"ensemble must be in 1..16, got {self.ensemble}")
         if self.hidden_activation not in HIDDEN_ACTIVATIONS:
             raise ValueError(f"hidden_activation must be one of {HIDDEN_ACTIVATIONS}, got {self.hidden_activation!r}")
         if self.output_activation not in OUTPUT_ACTIVATIONS:
@@ -110,7 +117,11 @@ def _torch_act(name: str, x: torch.Tensor) -> torch.Tensor:
 
 
 class InverseMaps:
-    """Four per-leg MLPs with their input scalers.
+    """Four per-leg MLPs (or ensembles of them) with their input scalers.
+
+    The networks are stacked along the first axis of each weight tensor, member by member:
+    row ``k * 4 + leg`` is member ``k`` of ``leg``; every row is trained on its own leg's data
+    and reaches only its own weights.
 
     Args:
         config: architecture and training settings.
@@ -126,13 +137,15 @@ class InverseMaps:
         self.seed = int(seed)
         self._gen = torch.Generator().manual_seed(self.seed)
         h = config.hidden
+        self._members = config.ensemble
+        rows = N_LEGS * self._members
         # PyTorch's default Linear init: U(-1/sqrt(fan_in), 1/sqrt(fan_in)).
         b_in, b_hid = 1.0 / np.sqrt(N_INPUTS), 1.0 / np.sqrt(h)
         self.params = {
-            "w1": self._uniform((N_LEGS, N_INPUTS, h), b_in),
-            "b1": self._uniform((N_LEGS, 1, h), b_in),
-            "w2": self._uniform((N_LEGS, h, N_OUTPUTS), b_hid),
-            "b2": self._uniform((N_LEGS, 1, N_OUTPUTS), b_hid),
+            "w1": self._uniform((rows, N_INPUTS, h), b_in),
+            "b1": self._uniform((rows, 1, h), b_in),
+            "w2": self._uniform((rows, h, N_OUTPUTS), b_hid),
+            "b2": self._uniform((rows, 1, N_OUTPUTS), b_hid),
         }
         self.x_mean = np.zeros((N_LEGS, N_INPUTS))
         self.x_std = np.ones((N_LEGS, N_INPUTS))
@@ -172,7 +185,6 @@ class InverseMaps:
             qt = self.config.clip_quantile
             self.x_lo[li], self.x_hi[li] = np.quantile(used, qt, axis=0), np.quantile(used, 1.0 - qt, axis=0)
         self.fitted_scaler = True
-        self._refresh_numpy()
         self._refresh_numpy()
 
     # ------------------------------------------------------------------ training
@@ -234,15 +246,22 @@ class InverseMaps:
             total = max(total, -(-min_steps // steps_per_epoch) * steps_per_epoch)  # in whole epochs
         if max_steps > 0:
             total = min(total, max_steps)
-        step = 0
+        step, m = 0, self._members
         while step < total:
-            perm = torch.randperm(n, generator=self._gen)
+            # One order of the samples per member (ensemble members differ in it too).
+            perms = [torch.randperm(n, generator=self._gen) for _ in range(m)]
             for k in range(steps_per_epoch):
                 if step >= total:
                     break
-                idx = perm[k * bs:(k + 1) * bs]
-                # index_select: the same gather as xs[:, idx], with less overhead per call.
-                self._set_gradients(xs.index_select(1, idx), ys.index_select(1, idx), ws.index_select(1, idx))
+                if m == 1:
+                    idx = perms[0][k * bs:(k + 1) * bs]
+                    # index_select: the same gather as xs[:, idx], with less overhead per call.
+                    self._set_gradients(xs.index_select(1, idx), ys.index_select(1, idx), ws.index_select(1, idx))
+                else:
+                    idxs = [perm[k * bs:(k + 1) * bs] for perm in perms]
+                    self._set_gradients(torch.cat([xs.index_select(1, i) for i in idxs]),
+                                        torch.cat([ys.index_select(1, i) for i in idxs]),
+                                        torch.cat([ws.index_select(1, i) for i in idxs]))
                 self._opt.step()
                 step += 1
         self.trained = True
@@ -256,7 +275,7 @@ class InverseMaps:
             ValueError: if hidden size or activations differ from the maps' own.
         """
         config.validate()
-        arch = ("hidden", "hidden_activation", "output_activation")
+        arch = ("hidden", "ensemble", "hidden_activation", "output_activation")
         if any(getattr(config, a) != getattr(self.config, a) for a in arch):
             raise ValueError(f"these maps have {', '.join(f'{a}={getattr(self.config, a)!r}' for a in arch)}; "
                              f"settings with another architecture need new maps (babble again)")
@@ -275,20 +294,24 @@ class InverseMaps:
         self._refresh_numpy()
 
     def _batch_loss(self, xs: torch.Tensor, ys: torch.Tensor, ws: torch.Tensor) -> torch.Tensor:
-        """The training objective on a mini-batch: per leg the weighted mean over samples of the
-        mean squared error over the 3 outputs, summed over the legs (each leg's weights only
-        reach its own network)."""
-        err = ((self._forward(xs) - ys) ** 2).mean(dim=2)  # (4, b)
+        """The training objective on a mini-batch of every network (rows as the weights'): per
+        network the weighted mean over samples of the mean squared error over the 3 outputs,
+        summed over the networks (each network's weights only reach its own term)."""
+        err = ((self._forward(xs) - ys) ** 2).mean(dim=2)  # (rows, b)
         return ((err * ws).sum(dim=1) / ws.sum(dim=1).clamp_min(1e-12)).sum()
 
     def _training_loss(self, xs: torch.Tensor, ys: torch.Tensor, ws: torch.Tensor) -> float:
         """:meth:`loss` on the tensors the fit already built, in float32 and in blocks: cheaper
         than the float64 pass of :meth:`loss`, and equal to it to about 1e-6 relative."""
         num = torch.zeros(N_LEGS, dtype=torch.float64)
+        m = self._members
         with torch.no_grad():
             for a in range(0, xs.shape[1], 8192):
                 block = slice(a, a + 8192)
-                err = ((self._forward(xs[:, block]) - ys[:, block]) ** 2).mean(dim=2)
+                out = self._forward(xs[:, block].repeat(m, 1, 1) if m > 1 else xs[:, block])
+                if m > 1:
+                    out = out.view(m, N_LEGS, *out.shape[1:]).mean(dim=0)  # the maps' answer
+                err = ((out - ys[:, block]) ** 2).mean(dim=2)
                 num += (err * ws[:, block]).sum(dim=1, dtype=torch.float64)
         return float((num / ws.sum(dim=1, dtype=torch.float64).clamp_min(1e-12)).mean())
 
@@ -363,15 +386,18 @@ class InverseMaps:
         operations; the BLAS library may pick another kernel for another number of rows, which
         can change the last bit of a value (as the size of an unblocked batch also can).
         """
-        p = self._np
+        p, m = self._np, self._members
         X = np.asarray(X, dtype=np.float64)
         out = np.empty((*X.shape[:2], N_OUTPUTS))
         for a in range(0, X.shape[1], _BLOCK):
             xs = (X[:, a:a + _BLOCK] - p["mean"][:, None, :]) * p["inv_std"][:, None, :]
+            if m > 1:
+                xs = np.tile(xs, (m, 1, 1))
             hid = _np_act(self.config.hidden_activation, xs @ p["w1"] + p["b1"])
-            out[:, a:a + _BLOCK] = hid @ p["w2"] + p["b2"]
-        if self.config.output_activation == "sigmoid":
-            out = _np_act("sigmoid", out)
+            o = hid @ p["w2"] + p["b2"]
+            if self.config.output_activation == "sigmoid":
+                o = _np_act("sigmoid", o)
+            out[:, a:a + _BLOCK] = o.reshape(m, N_LEGS, *o.shape[1:]).mean(axis=0) if m > 1 else o
         return np.clip(out, 0.0, 1.0) if clip else out
 
     def predict(self, x: np.ndarray) -> np.ndarray:
@@ -379,14 +405,18 @@ class InverseMaps:
 
         Inputs are first clipped to their babbling range if ``config.clip_inputs``.
         """
-        p = self._np
+        p, m = self._np, self._members
         if self.config.clip_inputs:
             x = np.clip(x, p["lo"], p["hi"])
         xs = (x - p["mean"]) * p["inv_std"]
+        if m > 1:
+            xs = np.tile(xs, (m, 1))
         hid = _np_act(self.config.hidden_activation, np.einsum("li,lih->lh", xs, p["w1"]) + p["b1"][:, 0])
         out = np.einsum("lh,lho->lo", hid, p["w2"]) + p["b2"][:, 0]
         if self.config.output_activation == "sigmoid":
             out = _np_act("sigmoid", out)
+        if m > 1:
+            out = out.reshape(m, N_LEGS, N_OUTPUTS).mean(axis=0)
         return np.clip(out, 0.0, 1.0)
 
     # ------------------------------------------------------------------ persistence

@@ -127,7 +127,8 @@ class LearnerNode(Node):
         self._srv_thread.start()
         sys.setswitchinterval(0.001)  # let the tick thread in quickly while the service thread trains
         self.get_logger().info(
-            f"learner ready: {cfg.hidden} hidden ({cfg.hidden_activation}), lag {cfg.lag_ticks} ticks, "
+            f"learner ready: {cfg.ensemble} x {cfg.hidden} hidden ({cfg.hidden_activation}) per leg, "
+            f"lag {cfg.lag_ticks} ticks, "
             f"feedback {'on' if cfg.feedback else 'off'} (kp {cfg.kp:g}, kv {cfg.kv:g}, "
             f"ki {cfg.ki:g} after trial {cfg.ki_after}), "
             f"checkpoints {'in ' + cfg.checkpoint_dir if cfg.checkpoint_dir else 'off'}")

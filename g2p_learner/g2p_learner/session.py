@@ -125,6 +125,8 @@ class LearnerConfig:
         "doc": "task memory: Gaussian smoothing over the phase (s)", "dynamic": True})
     # maps
     hidden: int = field(default=64, metadata={"doc": "hidden neurons per leg map"})
+    ensemble: int = field(default=1, metadata={
+        "doc": "networks per leg map, each from its own initial weights and batch order; the map is their mean"})
     hidden_activation: str = field(default="tanh", metadata={"doc": "tanh, sigmoid or relu"})
     output_activation: str = field(default="linear", metadata={"doc": "linear (clipped) or sigmoid"})
     learning_rate: float = field(default=3e-3, metadata={"doc": "Adam step size"})
@@ -196,7 +198,7 @@ class LearnerConfig:
                             self.babble_hold_max, self.babble_hold_mean, self.babble_scale)
 
     def maps(self) -> MapConfig:
-        return MapConfig(hidden=self.hidden, hidden_activation=self.hidden_activation,
+        return MapConfig(hidden=self.hidden, ensemble=self.ensemble, hidden_activation=self.hidden_activation,
                          output_activation=self.output_activation, learning_rate=self.learning_rate,
                          batch_size=self.batch_size, epochs_babble=self.epochs_babble,
                          epochs_refine=self.epochs_refine, max_steps_refine=self.max_steps_refine,
