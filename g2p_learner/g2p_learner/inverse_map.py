@@ -100,6 +100,13 @@ class MapConfig:
             raise ValueError("max_steps_refine and weight_decay must be >= 0 and threads >= 1")
 
 
+def _output_layer(h: torch.Tensor, w2: torch.Tensor, b2: torch.Tensor) -> torch.Tensor:
+    """``b2 + h @ w2`` for h (rows, b, hidden) and w2 (rows, hidden, 3), returned as its transpose
+    (rows, 3, b): a product with 3 rows (and the small factor copied contiguous) runs 3-4x faster
+    than one with 3 columns here."""
+    return torch.baddbmm(b2.transpose(1, 2), w2.transpose(1, 2).contiguous(), h.transpose(1, 2))
+
+
 def _np_act(name: str, x: np.ndarray) -> np.ndarray:
     if name == "tanh":
         return np.tanh(x)
@@ -110,7 +117,10 @@ def _np_act(name: str, x: np.ndarray) -> np.ndarray:
 
 def _torch_act(name: str, x: torch.Tensor) -> torch.Tensor:
     if name == "tanh":
-        return torch.tanh(x)
+        # tanh(x) = 2 sigmoid(2x) - 1: the same function (to float32 rounding), and 4x faster
+        # than torch.tanh on this CPU build (0.13 against 0.57 ms for 4 x 512 x 64 values).
+        s = torch.sigmoid(x * 2.0)
+        return s * 2.0 - 1.0 if torch.is_grad_enabled() else s.mul_(2.0).sub_(1.0)  # in place without autograd
     if name == "sigmoid":
         return torch.sigmoid(x)
     return torch.relu(x)
@@ -247,21 +257,20 @@ class InverseMaps:
         if max_steps > 0:
             total = min(total, max_steps)
         step, m = 0, self._members
+        # Inputs, targets and weights side by side, one row per (leg, sample): a mini-batch of
+        # every network is then one gather. Row leg * n + i is sample i of that leg.
+        table = torch.cat([xs, ys, ws.unsqueeze(2)], dim=2).reshape(N_LEGS * n, N_INPUTS + N_OUTPUTS + 1)
+        leg_rows = torch.arange(N_LEGS).mul_(n).repeat(m).unsqueeze(1)  # (rows, 1), network by network
         while step < total:
             # One order of the samples per member (ensemble members differ in it too).
             perms = [torch.randperm(n, generator=self._gen) for _ in range(m)]
             for k in range(steps_per_epoch):
                 if step >= total:
                     break
-                if m == 1:
-                    idx = perms[0][k * bs:(k + 1) * bs]
-                    # index_select: the same gather as xs[:, idx], with less overhead per call.
-                    self._set_gradients(xs.index_select(1, idx), ys.index_select(1, idx), ws.index_select(1, idx))
-                else:
-                    idxs = [perm[k * bs:(k + 1) * bs] for perm in perms]
-                    self._set_gradients(torch.cat([xs.index_select(1, i) for i in idxs]),
-                                        torch.cat([ys.index_select(1, i) for i in idxs]),
-                                        torch.cat([ws.index_select(1, i) for i in idxs]))
+                idx = torch.cat([perm[k * bs:(k + 1) * bs] for perm in perms])
+                rows = (leg_rows + idx.view(m, 1, -1).expand(m, N_LEGS, -1).reshape(m * N_LEGS, -1)).view(-1)
+                batch = table.index_select(0, rows).view(m * N_LEGS, -1, N_INPUTS + N_OUTPUTS + 1)
+                self._set_gradients(batch[..., :N_INPUTS], batch[..., N_INPUTS:-1], batch[..., -1])
                 self._opt.step()
                 step += 1
         self.trained = True
@@ -325,19 +334,19 @@ class InverseMaps:
         """
         p, cfg = self.params, self.config
         with torch.no_grad():
-            z = torch.baddbmm(p["b1"], xs, p["w1"])  # (4, b, h)
+            z = torch.baddbmm(p["b1"], xs, p["w1"])  # (rows, b, h)
             h = _torch_act(cfg.hidden_activation, z)
-            out = torch.baddbmm(p["b2"], h, p["w2"])  # (4, b, 3)
+            out_t = _output_layer(h, p["w2"], p["b2"])  # (rows, 3, b): the outputs, transposed
             if cfg.output_activation == "sigmoid":
-                out = torch.sigmoid(out)
-            # d loss / d out = 2 (out - y) / 3 * w / sum(w), per leg.
+                out_t = torch.sigmoid(out_t)
+            # d loss / d out = 2 (out - y) / 3 * w / sum(w), per network.
             scale = ws * (2.0 / N_OUTPUTS) / ws.sum(dim=1, keepdim=True).clamp_min(1e-12)
-            d_out = (out - ys).mul_(scale.unsqueeze(2))
+            d_out_t = (out_t - ys.transpose(1, 2)).mul_(scale.unsqueeze(1))
             if cfg.output_activation == "sigmoid":
-                d_out.mul_(out * (1.0 - out))
-            p["w2"].grad = torch.bmm(h.transpose(1, 2), d_out)
-            p["b2"].grad = d_out.sum(dim=1, keepdim=True)
-            d_z = torch.bmm(d_out, p["w2"].transpose(1, 2))  # d loss / d h
+                d_out_t.mul_(out_t * (1.0 - out_t))
+            p["w2"].grad = torch.bmm(d_out_t, h).transpose(1, 2).contiguous()
+            p["b2"].grad = d_out_t.sum(dim=2).unsqueeze(1)
+            d_z = torch.bmm(d_out_t.transpose(1, 2), p["w2"].transpose(1, 2))  # d loss / d h
             if cfg.hidden_activation == "tanh":
                 d_z.mul_(1.0 - h * h)
             elif cfg.hidden_activation == "sigmoid":
@@ -355,7 +364,7 @@ class InverseMaps:
     def _forward(self, xs: torch.Tensor) -> torch.Tensor:
         p = self.params
         hid = _torch_act(self.config.hidden_activation, torch.baddbmm(p["b1"], xs, p["w1"]))
-        out = torch.baddbmm(p["b2"], hid, p["w2"])
+        out = _output_layer(hid, p["w2"], p["b2"]).transpose(1, 2)
         return torch.sigmoid(out) if self.config.output_activation == "sigmoid" else out
 
     def loss(self, X: np.ndarray, Y: np.ndarray, weights: np.ndarray | None = None) -> float:
