@@ -142,7 +142,9 @@ def test_refine_state_tick_publishes_desired_and_trial_number():
 
 
 def test_trial_closes_on_the_centre_pose_and_holds_it_until_released():
-    rig = _rig(end_blend=0.5, start_blend=0.2)
+    # No stuck-leg recovery: after 3 s of babbling a leg may stick, and its recovery would restart
+    # its blend (tested elsewhere); here the reference must be the task's once the blend is over.
+    rig = _rig(end_blend=0.5, start_blend=0.2, recover=False)
     rig.babble(3.0, seed=0)
     s = rig.session
     phase = s.begin_trial(1.0, rig.task.sample, "trot", rig.task.period_s)
