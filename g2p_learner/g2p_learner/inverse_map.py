@@ -35,7 +35,7 @@ class MapConfig:
     """Architecture and training settings of the inverse maps.
 
     Attributes:
-        hidden: neurons of the hidden layer.
+        hidden: neurons of the hidden layer (of each network, with an ensemble).
         ensemble: networks per leg, each with its own initial weights and mini-batch order,
             trained on the same data; the leg's map answers with their mean. Where the data
             are thin (short babbling, poses near the stops) single networks disagree, and
