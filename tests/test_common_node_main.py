@@ -11,10 +11,12 @@ import pytest
 
 # A node whose construction is interrupted half-way. Ctrl-C arrives while the constructor is
 # inside a call that does not let the KeyboardInterrupt out (here swallowed on purpose, to reach
-# this path every time), rclpy's own handler has shut the context down, and the constructor goes
-# on to create a publisher on the dead context, which raises RCLError.
+# this path every time), rclpy's own handler has shut the context down (it does so from a thread
+# of its own, so the constructor waits for that), and the constructor goes on to create a
+# publisher on the dead context, which raises RCLError.
 _INTERRUPTED = textwrap.dedent("""
     import os, signal, sys, time
+    import rclpy
     from rclpy.node import Node
     from std_msgs.msg import Empty
     from g2p_common.node_main import run_node
@@ -27,10 +29,33 @@ _INTERRUPTED = textwrap.dedent("""
                 time.sleep(0.2)
             except KeyboardInterrupt:
                 pass
+            t0 = time.monotonic()
+            while rclpy.ok() and time.monotonic() - t0 < 20:
+                time.sleep(0.01)
+            print("context down" if not rclpy.ok() else "context still up", flush=True)
             self.create_publisher(Empty, "probe", 1)
             print("built", flush=True)
 
     sys.exit(run_node(Slow))
+""")
+
+# Ctrl-C as the constructor returns: the context goes down while the node is being added and
+# spun (the executor was built before the node, so no half-built executor is left behind).
+_INTERRUPTED_LATE = textwrap.dedent("""
+    import os, signal, sys
+    from rclpy.node import Node
+    from g2p_common.node_main import run_node
+
+    class Quick(Node):
+        def __init__(self):
+            super().__init__("quick_start")
+            try:
+                os.kill(os.getpid(), signal.SIGINT)
+            except KeyboardInterrupt:
+                pass
+            print("built", flush=True)
+
+    sys.exit(run_node(Quick))
 """)
 
 
@@ -59,7 +84,15 @@ def test_ctrl_c_while_a_node_starts_ends_quietly():
     done = _run(_INTERRUPTED)
     assert done.returncode == 0, done.stderr
     assert "Traceback" not in done.stderr
+    assert "context down" in done.stdout  # the case under test: a publisher on a dead context
     assert "built" not in done.stdout  # it never got past the dead context
+
+
+@pytest.mark.usefixtures("ros_domain")
+def test_ctrl_c_as_a_node_finishes_starting_ends_quietly():
+    done = _run(_INTERRUPTED_LATE)
+    assert done.returncode == 0, done.stderr
+    assert "Traceback" not in done.stderr and "Exception ignored" not in done.stderr, done.stderr
 
 
 @pytest.mark.usefixtures("ros_domain")

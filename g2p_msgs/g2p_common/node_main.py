@@ -45,9 +45,12 @@ def run_nodes(
     started: list[Node] = []
     status = 0
     try:
+        # The executor first: a Ctrl-C while a node starts shuts the context down, and an executor
+        # built on a dead context fails half-way in its constructor (rclpy then prints a traceback
+        # from its __del__).
+        executor = executor_factory()
         for make_node in factories:
             started.append(make_node())
-        executor = executor_factory()
         for node in started:
             executor.add_node(node)
         executor.spin()
