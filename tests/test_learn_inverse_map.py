@@ -203,15 +203,12 @@ def test_bad_config_refused(kwargs, match):
 
 def _member(maps: InverseMaps, k: int) -> InverseMaps:
     """Member k of an ensemble's maps, as maps of its own (same scaler and settings)."""
-    one = InverseMaps(MapConfig(**{**maps.config.__dict__, "ensemble": 1}), seed=0)
+    state = maps.state()
     rows = slice(4 * k, 4 * k + 4)
-    with torch.no_grad():
-        for name, p in one.params.items():
-            p.copy_(maps.params[name][rows])
-    one.x_mean, one.x_std, one.x_lo, one.x_hi = maps.x_mean, maps.x_std, maps.x_lo, maps.x_hi
-    one.fitted_scaler = one.trained = True
-    one._refresh_numpy()
-    return one
+    state["config"]["ensemble"] = 1
+    state["params"] = {name: p[rows] for name, p in state["params"].items()}
+    state["optimizer"] = None  # the ensemble's Adam moments do not fit one member
+    return InverseMaps.from_state(state)
 
 
 @pytest.mark.parametrize("output_activation", ["linear", "sigmoid"])
