@@ -56,6 +56,7 @@ learner:
     min_steps_refine: 300  # at least this many optimiser steps per retraining, in whole epochs (short babbling runs; 0 = none) (run time)
     weight_decay: 0.0  # Adam weight decay
     train_threads: 1  # torch threads for training
+    train_threads_paused: 2  # torch threads for training while the learner has paused the simulation (pause_while_training with a driver serving /quad/pause): nothing else runs then; same weights, less time (run time)
     feedback: true  # position-error feedback in trials (run time)
     kq: 0.0  # position error -> position input (run time)
     kq_i: 0.0  # integral of position error -> position input (1/s) (run time)

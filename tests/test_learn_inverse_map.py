@@ -168,6 +168,22 @@ def test_same_seed_same_maps_other_seed_other_maps():
     assert not np.array_equal(preds[0], preds[2])
 
 
+def test_a_fit_on_more_threads_gives_the_same_weights_and_sets_torch_back():
+    X, Y = _synthetic(3000)
+    weights = []
+    for threads in (0, 2, 1):
+        maps = InverseMaps(MapConfig(), seed=3)  # the defaults: 3 networks of 32 per leg, threads 1
+        maps.fit_scaler(X)
+        maps.fit(X, Y, epochs=30, threads=threads)
+        assert torch.get_num_threads() == maps.config.threads == 1
+        weights.append({k: v.detach().clone() for k, v in maps.params.items()})
+    for other in weights[1:]:
+        for k in weights[0]:
+            assert torch.equal(weights[0][k], other[k]), k
+    with pytest.raises(ValueError, match="threads"):
+        maps.fit(X, Y, epochs=1, threads=-1)
+
+
 def test_save_load_gives_the_same_predictions_and_training_continues_alike(tmp_path):
     X, Y = _synthetic(1000)
     maps = InverseMaps(SMALL, seed=1)

@@ -66,7 +66,7 @@ class _Watch:
 
 
 def test_short_babble_and_two_refinements_over_the_graph(procs, tmp_path):
-    _start_graph(procs, tmp_path, seed=3)
+    learner = _start_graph(procs, tmp_path, seed=3)
     with TestNode("learn_probe") as tn:
         watch = _Watch(tn)
         babble = tn.call(Babble, "/g2p/babble", Babble.Request(duration=60.0, seed=3), timeout_s=600)
@@ -88,6 +88,9 @@ def test_short_babble_and_two_refinements_over_the_graph(procs, tmp_path):
     assert second.dataset_size > first.dataset_size > babble.samples
     assert first.feedback and first.kind == "trot" and second.train_seconds > 0
     assert [r.rmse_mean for r in watch.results[:2]] == list(refine.rmse_mean)
+    # The driver serves /quad/pause, so the learner paused it and trained on train_threads_paused.
+    trained = [line for line in procs.output(learner).splitlines() if "trial " in line and "training " in line]
+    assert len(trained) == 2 and all("(2 thread(s))" in line for line in trained), trained
 
     # One activation per tick, stamped with the tick; modes as the phases went.
     answered = [s for s in stamps if s in acts]
@@ -109,7 +112,9 @@ def test_short_babble_and_two_refinements_over_the_graph(procs, tmp_path):
 
 
 def test_bad_requests_are_refused_with_reasons_and_nothing_is_lost(procs, tmp_path):
-    _start_graph(procs, tmp_path, seed=4, with_task=False)
+    # Without the pause the ticks go on while the maps train, which then keep to train_threads.
+    learner = _start_graph(procs, tmp_path, seed=4, with_task=False,
+                           learner_args=("-p", "pause_while_training:=false"))
     with TestNode("learn_probe") as tn:
         r = tn.call(Refine, "/g2p/refine", Refine.Request(trials=1, trial_duration=2.0), timeout_s=60)
         assert not r.success and "babble first" in r.message
@@ -137,6 +142,8 @@ def test_bad_requests_are_refused_with_reasons_and_nothing_is_lost(procs, tmp_pa
             time.sleep(1.0)
         assert r.success, r.message
         assert r.results[0].trial == 1 and r.results[0].dataset_size > ok.samples
+    trained = [line for line in procs.output(learner).splitlines() if "trial 1/1" in line and "training " in line]
+    assert len(trained) == 1 and "(1 thread(s))" in trained[0], trained
 
 
 def test_resume_continues_from_the_checkpoint(procs, tmp_path):

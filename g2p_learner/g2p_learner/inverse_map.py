@@ -200,7 +200,7 @@ class InverseMaps:
     # ------------------------------------------------------------------ training
     def fit(self, X: np.ndarray, Y: np.ndarray, weights: np.ndarray | None = None, *,
             warm_start: bool = True, epochs: int | None = None, max_steps: int = 0,
-            min_steps: int = 0, step_size: float = 0.0) -> tuple[float, float]:
+            min_steps: int = 0, step_size: float = 0.0, threads: int = 0) -> tuple[float, float]:
         """Train on (X, Y); return (final weighted MSE over all data, seconds taken).
 
         Args:
@@ -219,8 +219,17 @@ class InverseMaps:
             ValueError: on mismatched shapes, a step size out of range or when the scaler was
                 never fitted.
         """
+        if threads < 0:
+            raise ValueError(f"threads must be >= 0, got {threads}")
+        torch.set_num_threads(threads or self.config.threads)
+        try:
+            return self._fit(X, Y, weights, warm_start, epochs, max_steps, min_steps, step_size)
+        finally:
+            if threads:
+                torch.set_num_threads(self.config.threads)
+
+    def _fit(self, X, Y, weights, warm_start, epochs, max_steps, min_steps, step_size) -> tuple[float, float]:
         t0 = time.perf_counter()
-        torch.set_num_threads(self.config.threads)
         X = np.asarray(X, dtype=np.float64)
         Y = np.asarray(Y, dtype=np.float64)
         n = X.shape[1] if X.ndim == 3 else -1

@@ -24,6 +24,9 @@ Wiring only; the learning lives in :mod:`g2p_learner.session` (and the modules i
   ticks do not compete with training for the interpreter, and in lockstep the run does not
   depend on how fast the machine trains. Without ``/quad/pause`` (hw_bridge: the real robot
   cannot stop time) the ticks are answered IDLE during training, as with the option off.
+  A training while paused runs on ``train_threads_paused`` torch threads (default 2: the
+  graph has nothing else to do then), otherwise on ``train_threads`` (default 1, so that the
+  ticks of a running robot keep a core); the weights are the same either way.
 
 Parameters: every field of :class:`g2p_learner.session.LearnerConfig`, plus
 ``stall_timeout`` (wall s without a tick before a running call gives up) and
@@ -203,6 +206,12 @@ class LearnerNode(Node):
         self._pause_client.call_async(SetBool.Request(data=True))
         self._paused_sim = True
 
+    def _train_threads(self) -> int:
+        """Torch threads for the training about to run: ``train_threads_paused`` while this node
+        holds the driver paused (no tick to serve, the graph's other nodes idle), else 0 (the
+        maps' own ``train_threads``: the ticks go on, on the robot too, and must not wait)."""
+        return self._params.config.train_threads_paused if self._paused_sim else 0
+
     def _resume_sim(self) -> None:
         """Resume the driver if this node paused it (requests go in order, so after the pause)."""
         with self._pause_lock:
@@ -238,7 +247,7 @@ class LearnerNode(Node):
             if why:
                 response.success, response.message = False, why
                 return response
-            out = self.session.finish_babble(phase)
+            out = self.session.finish_babble(phase, self._train_threads())
             self._checkpoint()
             self._resume_sim()
             response.success = True
@@ -295,7 +304,8 @@ class LearnerNode(Node):
                 response.success = False
                 response.message = f"stopped after {k} of {n} trials: {why}"
                 return
-            out = self.session.finish_trial(phase)
+            threads = self._train_threads()
+            out = self.session.finish_trial(phase, threads=threads)
             self._checkpoint()
             msg = _result_msg(out)
             msg.header.stamp = s_to_stamp(out.end_s)
@@ -305,7 +315,8 @@ class LearnerNode(Node):
             self.get_logger().info(
                 f"trial {k + 1}/{n} (#{out.trial}, {kind}, feedback {'on' if out.feedback else 'off'}): "
                 f"RMSE {np.degrees(out.rmse_mean):.3f} deg (worst joint {np.degrees(max(out.rmse)):.3f}), "
-                f"data {out.dataset_size}, training {out.train_seconds:.2f} s, loss {out.train_loss:.5f}"
+                f"data {out.dataset_size}, training {out.train_seconds:.2f} s "
+                f"({threads or self.session.config.train_threads} thread(s)), loss {out.train_loss:.5f}"
                 + (f", stuck-leg recoveries {out.recoveries} ({out.recovery_s:.1f} s)" if out.recoveries else "")
                 + (f", plant condition {out.context}" if self.session.config.contexts else ""))
         response.success = True

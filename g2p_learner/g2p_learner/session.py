@@ -149,6 +149,9 @@ class LearnerConfig:
         "dynamic": True})
     weight_decay: float = field(default=0.0, metadata={"doc": "Adam weight decay"})
     train_threads: int = field(default=1, metadata={"doc": "torch threads for training"})
+    train_threads_paused: int = field(default=2, metadata={
+        "doc": "torch threads for training while the learner has paused the simulation (pause_while_training "
+               "with a driver serving /quad/pause): nothing else runs then; same weights, less time", "dynamic": True})
     # refinement
     feedback: bool = field(default=True, metadata={"doc": "position-error feedback in trials", "dynamic": True})
     kq: float = field(default=0.0, metadata={"doc": "position error -> position input", "dynamic": True})
@@ -240,6 +243,8 @@ class LearnerConfig:
             raise ValueError(f"min_steps_babble must be in 0..1000000, got {self.min_steps_babble}")
         if not 0 <= self.min_steps_refine <= 1_000_000:
             raise ValueError(f"min_steps_refine must be in 0..1000000, got {self.min_steps_refine}")
+        if not 1 <= self.train_threads_paused <= 64:
+            raise ValueError(f"train_threads_paused must be in 1..64, got {self.train_threads_paused}")
         if not 0 <= self.lag_ticks <= 50:
             raise ValueError(f"lag_ticks must be in 0..50, got {self.lag_ticks}")
         if not -1 <= self.delay_ticks <= 50:
@@ -571,15 +576,18 @@ class LearnerSession:
         return phase
 
     # ------------------------------------------------------------------ after a phase
-    def finish_babble(self, phase: _Phase) -> BabbleOutcome:
+    def finish_babble(self, phase: _Phase, threads: int = 0) -> BabbleOutcome:
         """Append a finished babbling run and train the maps (from scratch if none yet).
+
+        ``threads``: torch threads for this training (0 = ``train_threads``); see
+        :meth:`InverseMaps.fit`.
 
         Raises:
             RequestError: if the run recorded too few samples to train on.
         """
-        return self.learn_babble(phase.log.segment("babble", self.babbles_done))
+        return self.learn_babble(phase.log.segment("babble", self.babbles_done), threads)
 
-    def learn_babble(self, seg: Segment) -> BabbleOutcome:
+    def learn_babble(self, seg: Segment, threads: int = 0) -> BabbleOutcome:
         """What :meth:`finish_babble` does with a babbling record: append it, fix the input
         scaler from all babbling data, train. Offline training from a recorded bag calls this
         (and :meth:`learn_trial`) with the records in their order, to get the maps of the live run.
@@ -603,7 +611,7 @@ class LearnerSession:
         # At least min_steps_babble optimiser steps: a short babbling run gives few steps per epoch,
         # and its maps would otherwise stop far from where the data lead them.
         loss, secs = self.maps.fit(X, Y, self._weights(), epochs=self.config.epochs_babble,
-                                   min_steps=self.config.min_steps_babble)
+                                   min_steps=self.config.min_steps_babble, threads=threads)
         self.log(f"babbling: {len(seg)} ticks, {n_new} pairs, data set {len(self.dataset)}, "
                  f"loss {loss:.5f}, training {secs:.2f} s")
         return BabbleOutcome(n_new, len(self.dataset), loss, secs, float(seg.t_s[0]), float(seg.t_s[-1]))
@@ -627,11 +635,12 @@ class LearnerSession:
         self.log(f"babbling: {est.describe()}; feedback kp {fb.kp:.0f} kv {fb.kv:.1f}")
 
     def learn_trial(self, seg: Segment, retrain: bool = True, rmse: float = float("nan"),
-                    stuck_legs: np.ndarray | None = None) -> tuple[float, float]:
+                    stuck_legs: np.ndarray | None = None, threads: int = 0) -> tuple[float, float]:
         """Append a trial's record (scored ticks and closing ticks) and retrain, warm-started.
 
         ``rmse`` (the trial's mean RMSE, rad) and ``stuck_legs`` (4 flags: legs that needed a
         stuck-leg recovery in the trial) help the condition library (``contexts``) judge it.
+        ``threads``: torch threads for the retraining (0 = ``train_threads``).
 
         Returns:
             (training loss, training seconds); (nan, 0) without retraining.
@@ -656,7 +665,8 @@ class LearnerSession:
         X, Y = self.dataset.arrays()
         cfg = self.config.maps()
         return self.maps.fit(X, Y, self._weights(), epochs=cfg.epochs_refine, max_steps=self._step_cap(),
-                             min_steps=self.config.min_steps_refine, step_size=self.refine_step_size())
+                             min_steps=self.config.min_steps_refine, step_size=self.refine_step_size(),
+                             threads=threads)
 
     def refine_step_size(self) -> float:
         """Adam's step size of the retraining after the trial just appended.
@@ -736,7 +746,7 @@ class LearnerSession:
             w = w * w.shape[1] / np.maximum(w.sum(axis=1, keepdims=True), 1e-12)
         return w
 
-    def finish_trial(self, phase: _Phase, retrain: bool = True) -> TrialOutcome:
+    def finish_trial(self, phase: _Phase, retrain: bool = True, threads: int = 0) -> TrialOutcome:
         """Score a finished trial, append its data and retrain (warm-started).
 
         Raises:
@@ -764,7 +774,7 @@ class LearnerSession:
             seg = Segment("trial", number, seg.t_s[k:], seg.position[k:], seg.activation[k:])
         ctl = phase.controller
         loss, secs = self.learn_trial(seg, retrain, float(np.mean(rmse)),
-                                      None if ctl is None else ctl.leg_recoveries > 0)
+                                      None if ctl is None else ctl.leg_recoveries > 0, threads)
         if ctl is not None and ctl.feedforward is not None and k is None:
             self._learn_memory(ctl, phase.memory_context)
         out = TrialOutcome(number, phase.kind, float(log.t_s[0]), float(log.t_s[-1]), [float(v) for v in rmse],
