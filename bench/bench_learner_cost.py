@@ -45,6 +45,8 @@ def _parse() -> argparse.Namespace:
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="learner setting")
     p.add_argument("--retrain", default="", metavar="DIR", help="time retraining on DIR/dataset.npz and DIR/maps.pt")
     p.add_argument("--repeat", type=int, default=3, help="retrainings to time (with --retrain)")
+    p.add_argument("--threads", default="1", metavar="N[,N...]",
+                   help="with --retrain: torch threads of each retraining, in turn (e.g. 1,2: alternate)")
     return p.parse_args()
 
 
@@ -61,18 +63,20 @@ def retrain(args: argparse.Namespace) -> int:
     mc = cfg.maps()
     folder = Path(args.retrain)
     ds = Dataset.load(folder / "dataset.npz")
-    for k in range(args.repeat):
+    counts = [int(v) for v in args.threads.split(",")]
+    for k in range(args.repeat * len(counts)):
+        threads = counts[k % len(counts)]
         maps = InverseMaps.load(folder / "maps.pt")
         t0 = time.perf_counter()
         X, Y = ds.arrays()
         w = ds.weights(cfg.weighting_config())
         t1 = time.perf_counter()
-        loss, fit_s = maps.fit(X, Y, w, epochs=mc.epochs_refine, max_steps=mc.max_steps_refine)
+        loss, fit_s = maps.fit(X, Y, w, epochs=mc.epochs_refine, max_steps=mc.max_steps_refine, threads=threads)
         digest = hashlib.sha256()
         for p in sorted(maps.params):
             digest.update(maps.params[p].detach().numpy().tobytes())
-        print(f"retraining {k + 1}: {X.shape[1]} pairs, data preparation {t1 - t0:.3f} s, fit {fit_s:.3f} s, "
-              f"loss {loss!r}, weights {digest.hexdigest()[:16]}")
+        print(f"retraining {k + 1}: {X.shape[1]} pairs, {threads} thread(s), data preparation {t1 - t0:.3f} s, "
+              f"fit {fit_s:.3f} s, loss {loss!r}, weights {digest.hexdigest()[:16]}")
     return 0
 
 
