@@ -209,8 +209,13 @@ class LearnerNode(Node):
     def _train_threads(self) -> int:
         """Torch threads for the training about to run: ``train_threads_paused`` while this node
         holds the driver paused (no tick to serve, the graph's other nodes idle), else 0 (the
-        maps' own ``train_threads``: the ticks go on, on the robot too, and must not wait)."""
-        return self._params.config.train_threads_paused if self._paused_sim else 0
+        maps' own ``train_threads``: the ticks go on, on the robot too, and must not wait).
+
+        Read under the pause lock: the tick that ends a phase holds it from the phase's end to
+        its pause request, so a phase seen ended is seen paused too (if it was)."""
+        with self._pause_lock:
+            paused = self._paused_sim
+        return self._params.config.train_threads_paused if paused else 0
 
     def _resume_sim(self) -> None:
         """Resume the driver if this node paused it (requests go in order, so after the pause)."""
