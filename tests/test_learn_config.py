@@ -20,6 +20,7 @@ def test_committed_parameter_file_matches_the_defaults():
     ({"babble_high": 2.0}, "range"), ({"weighting": "newest"}, "weighting"), ({"smooth_window": 4}, "odd"),
     ({"min_steps_babble": -1}, "min_steps_babble"), ({"babble_weight": 0.0}, "babble_weight"),
     ({"stuck_error": 0.0}, "stuck_error"), ({"recover_max": float("nan")}, "recover_max"),
+    ({"train_threads_paused": 0}, "train_threads_paused"), ({"train_threads_paused": 65}, "train_threads_paused"),
 ])
 def test_bad_settings_refused(changes, match):
     import dataclasses
