@@ -163,6 +163,26 @@ def test_trial_closes_on_the_centre_pose_and_holds_it_until_released():
     assert mode == IDLE and not act.any()
 
 
+def test_the_tick_on_a_trials_duration_is_closing_whatever_the_float_error_of_its_time():
+    # A trial that started at 31.72 s (seen in a CI run): the tick 4 s later comes out 3.9999999999999964 s
+    # after the start in float seconds. It belongs to the closing part, live and rebuilt from a recording
+    # alike (the offline trainer reads the duration back from the stamps: the first tick at or after it).
+    t0, ticks = 31.72, 600
+    assert round((t0 + 4.0) * 1e9) * 1e-9 - round(t0 * 1e9) * 1e-9 < 4.0
+    rig = _rig(end_blend=2.0, recover=False)
+    rig.babble(3.0, seed=0)
+    s = rig.session
+    phase = s.begin_trial(4.0, rig.task.sample, "trot", rig.task.period_s)
+    times = [round((t0 + 0.01 * k) * 1e9) * 1e-9 for k in range(ticks + 2)]
+    q = rig.plant.read().position
+    modes = [s.tick(t, q)[1] for t in times]
+    assert modes[:ticks] == [REFINE] * ticks and phase.done.is_set()
+    assert len(phase.log) == 400 and len(phase.closing) == 200
+    assert phase.closing.t_s[0] == times[400]
+    rebuilt = s.recorded_phase(REFINE, [(t, q, q, np.zeros(12)) for t in times[:ticks]], 4.0, "trot")
+    assert len(rebuilt.log) == 400 and len(rebuilt.closing) == 200
+
+
 def test_learning_again_from_the_records_gives_the_live_maps():
     """What an offline trainer does with a recorded run: the same records in order, the same maps."""
     rig = _rig(seed=6)

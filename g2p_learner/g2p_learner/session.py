@@ -42,6 +42,20 @@ CONTEXTS_FILE = "contexts.pt"  # the condition library (older checkpoints have n
 MEMORY_FILE = "task_memory.npz"  # the task memory per condition (none when it is off or empty)
 
 
+# Tick times are float seconds from integer stamps, so "the tick at 4 s into a trial" can come
+# out as 3.9999999999 s or 4.0000000001 s depending on when the trial started. A trial's ticks
+# from its duration on are its closing part, and a phase ends at the first tick at or after its
+# end: compared with this tolerance (far below a tick), the tick on the mark is on the far side
+# whatever the start, as the offline trainer, which reads the duration back from the stamps,
+# assumes.
+_TIME_TOLERANCE_S = 1e-6
+
+
+def _at_or_after(elapsed_s: float, mark_s: float) -> bool:
+    """``elapsed_s >= mark_s`` up to the float error of tick times (``_TIME_TOLERANCE_S``)."""
+    return elapsed_s >= mark_s - _TIME_TOLERANCE_S
+
+
 class RequestError(ValueError):
     """A babble or refine request that cannot be carried out; the message says why."""
 
@@ -480,7 +494,7 @@ class LearnerSession:
                 self.stale_ticks += 1
                 return phase.last_act.copy(), phase.mode, 0 if phase.mode != REFINE else self.trials_done + 1, None
             phase.log_last_elapsed = elapsed
-            if elapsed >= phase.duration_s + phase.closing_s:
+            if _at_or_after(elapsed, phase.duration_s + phase.closing_s):
                 phase.end_s = t_s
                 self._phase = None
                 if phase.mode == REFINE and phase.closing_s > 0:
@@ -495,7 +509,7 @@ class LearnerSession:
         if phase.proposal is not None and phase.switch_tick is None:
             self._switch(phase, elapsed)
         act, desired = phase.controller.step(elapsed, q)
-        if elapsed < phase.duration_s:
+        if not _at_or_after(elapsed, phase.duration_s):
             phase.log.add(t_s, q, desired[0], act)
             if phase.check_at_s is not None and elapsed >= phase.check_at_s:
                 phase.check_at_s = None
@@ -568,7 +582,7 @@ class LearnerSession:
         for t_s, q, q_desired, act in ticks:
             if phase.t0_s is None:
                 phase.t0_s = t_s
-            if mode == REFINE and t_s - phase.t0_s >= phase.duration_s:
+            if mode == REFINE and _at_or_after(t_s - phase.t0_s, phase.duration_s):
                 phase.closing.add(t_s, q, q_desired, act)
             else:
                 phase.log.add(t_s, q, q_desired, act)
