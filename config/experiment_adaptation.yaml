@@ -4,14 +4,16 @@
 adaptation:
   # The plant change: sim_driver parameters of the interface contract, set at run time.
   # fl_m0 (fore-left hip extensor / knee flexor) at 60 % and fl_m2 (extensor of both) at 75 %
-  # of their tension, and every leg segment 30 % heavier. Weakened motors alone hardly change
-  # what the maps must learn: the tension controller still reaches every tension the task asks
-  # for (the task needs at most ~20 % of a tendon's capacity) and only its transients change
-  # (0.73 -> 0.72 deg right after such a change, README_learner.md). Heavier legs change the
-  # torques the activations must make. `friction_scale: 1.5` is another change to try.
+  # of their tension, every leg segment 30 % heavier, and 1.5 x the friction (joints, cables).
+  # Weakened motors alone hardly change what the maps must learn: the tension controller still
+  # reaches every tension the task asks for (the task needs at most ~20 % of a tendon's
+  # capacity) and only its transients change (0.73 -> 0.72 deg right after such a change,
+  # README_learner.md). Heavier legs and more friction change the torques the activations
+  # must make.
   change:
     motor_strength: [0.6, 1.0, 0.75, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
     mass_scale: 1.3
+    friction_scale: 1.5
   # The change must leave the task within reach: at every point of the task's cycle each
   # leg's joint torques (inverse dynamics at the changed plant plus Coulomb friction) must be
   # producible with every tendon at most this share of what its motor can give.

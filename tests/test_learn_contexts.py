@@ -69,9 +69,17 @@ def test_changed_plant_starts_a_condition_and_the_old_one_comes_back_untouched()
     # ... and they predict it as well as their own trials: recognised.
     maps, a = _assign(lib, maps, 8, 1.0)
     assert a.recognised and a.context == 0 and not a.new
-    assert len(lib.losses[0]) == 1  # its usual loss starts again from the trial that recognised it
+    # Its usual loss starts again from the next trial (run by the maps retrained on the return):
+    # that trial is not judged, even one they predict worse than they predicted the return ...
+    assert lib.losses[0] == [] and len(lib.rmses[0]) == 0
     assert lib.labels == [0, 0, 0, 0, 1, 1, 1, TRANSITION, 0]
     assert list(lib.stored) == [1]
+    maps, a = _assign(lib, maps, 9, 1.3)
+    assert a.context == 0 and not (a.new or a.probe or a.recognised) and np.isnan(a.ratio)
+    assert len(lib.losses[0]) == 1
+    # ... and the one after is judged against it.
+    maps, a = _assign(lib, maps, 10, 1.3)
+    assert a.context == 0 and not (a.new or a.probe) and np.isfinite(a.ratio)
 
 
 def _two_conditions():
@@ -236,17 +244,23 @@ def test_other_conditions_get_their_share_of_the_weight():
         lib.segment_factors(np.array([100, 70]), base, share=0.1)
 
 
-def test_a_condition_with_many_trials_borrows_less():
+def test_a_condition_with_many_trials_borrows_less_and_one_that_babbled_nothing():
     lib = ContextLibrary()
-    kinds = ["babble"] + ["trial"] * 12 + ["trial"] * 2
-    lib.labels, lib.current = [0] + [0] * 12 + [1] * 2, 1
-    assert lib.borrowed_share(kinds, 0.3, 5) == 0.3  # young: two trials of its own
+    kinds = ["babble"] + ["trial"] * 12 + ["trial"] * 8
+    lib.labels, lib.current = [0] + [0] * 12 + [1] * 8, 1
+    assert lib.borrowed_share(kinds, 0.3, 10) == 0.3  # young: eight trials of its own
     assert lib.borrowed_share(kinds, 0.3, 0) == 0.3  # off
-    lib.current = 0  # twelve trials (the babbling is no trial)
+    assert lib.borrowed_share(kinds, 0.3, 5) == pytest.approx(0.3 * 5 / 8)  # no babbling of its own
+    lib.current = 0  # twelve trials (the babbling is no trial) and the babbling: its own data suffice
+    assert lib.borrowed_share(kinds, 0.3, 5) == 0.0
+    assert lib.borrowed_share(kinds, 0.3, 12) == 0.3  # still young
+    assert lib.borrowed_share(kinds, 0.3, 0) == 0.3
+    lib.labels[0] = 1  # the babbling was another condition's
     assert lib.borrowed_share(kinds, 0.3, 5) == pytest.approx(0.3 * 5 / 12)
+    lib.labels[0] = 0
     lib.labels[-1] = TRANSITION  # a transition trial belongs to no condition
     lib.current = 1
-    assert lib.borrowed_share(kinds, 0.3, 1) == 0.3
+    assert lib.borrowed_share(kinds, 0.3, 7) == 0.3  # seven trials of its own
     with pytest.raises(ValueError, match="labels"):
         lib.borrowed_share(kinds[:-1], 0.3, 5)
 

@@ -73,7 +73,7 @@ class ContextConfig:
     max_contexts: int = 4
     memory: int = 3
     rmse_ratio: float = 1.5
-    keep_babble: bool = True
+    keep_babble: bool = False
     rmse_change: float = 3.0
 
     def validate(self) -> None:
@@ -191,12 +191,17 @@ class ContextLibrary:
             changed = not (usual_rmse is not None and rmse <= config.rmse_ratio * usual_rmse)
         if not changed:
             if probe is not None:
-                # Taken back: its usual loss starts again from this trial. Its maps now also carry
-                # the other condition's trials (at the share) and predict a little worse than
-                # before the change; against the old usual, the next ordinary trial looked like a
-                # change (6.8 x over the graph, against 5.1 x for the return itself).
+                # Taken back: its usual loss starts again from the next trial. The maps that ran
+                # this one are the stored ones, as they were before the change; retrained, they
+                # also carry the other condition's trials (at the share) and predict a little
+                # worse. Against the old usual the next ordinary trial looked like a change (6.8 x
+                # over the graph, against 5.1 x for the return itself), and so it did against this
+                # trial's loss too (5.4 and 6.4 x, in-process, with the babbling weighed as the
+                # other body's): the next trial is not judged, its loss starts the usual.
                 self.losses[self.current] = []
-            self._record(loss, rmse)
+                self._record(None, rmse)
+            else:
+                self._record(loss, rmse)
             return maps, Assignment(self.current, recognised=probe is not None, ratio=ratio)
         if probe is not None:
             # The tried condition does not fit: put it back as it was; the trials since the change
@@ -309,8 +314,9 @@ class ContextLibrary:
         best = min(candidates, key=lambda k: float(_per_leg_loss(candidates[k], X, Y, mask).sum()))
         return best, candidates[best]
 
-    def _record(self, loss: np.ndarray, rmse: float) -> None:
-        self.losses[self.current].append([float(v) for v in loss])
+    def _record(self, loss: np.ndarray | None, rmse: float) -> None:
+        if loss is not None:
+            self.losses[self.current].append([float(v) for v in loss])
         if np.isfinite(rmse):
             self.rmses.setdefault(self.current, []).append(float(rmse))
 
@@ -322,16 +328,26 @@ class ContextLibrary:
     def borrowed_share(self, kinds: list[str], share: float, young_trials: int) -> float:
         """The other conditions' share of the training weight for the current condition.
 
-        A young condition leans on the others (their trials cover the task's path); one with
-        more than ``young_trials`` trials of its own borrows in proportion less, so a body
-        that comes back is not pulled towards the one it was away in. ``young_trials`` 0:
-        always ``share``.
+        What the others' data are for: a condition's own trials cover only the task's path, the
+        others' data (their babbling and trials) the space around it. A young condition leans on
+        them; one with more than ``young_trials`` trials of its own borrows in proportion less,
+        so a body that comes back is not pulled towards the one it was away in; and one that has
+        babbling of its own (the body the robot babbled in) borrows nothing beyond
+        ``young_trials``: its own data cover that space, and another body's on the same path
+        only pull its maps away (the original body back after a change with more friction:
+        medians 0.34 / 0.30 deg against 0.25 / 0.24 before it, borrowing 0.3 x 5 / its trials).
+        ``young_trials`` 0: always ``share``.
 
         Args:
             kinds: each segment's kind (``babble`` segments are not trials), in order.
         """
         own = self.own_trials(kinds)
-        return share if young_trials <= 0 else share * min(1.0, young_trials / max(own, 1))
+        if young_trials <= 0:
+            return share
+        if own > young_trials and any(k == "babble" and c == self.current for k, c in zip(kinds, self.labels,
+                                                                                         strict=True)):
+            return 0.0
+        return share * min(1.0, young_trials / max(own, 1))
 
     def own_trials(self, kinds: list[str]) -> int:
         """Trial segments labelled with the current condition (``kinds``: each segment's kind, in order)."""

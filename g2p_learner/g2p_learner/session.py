@@ -103,7 +103,8 @@ class LearnerConfig:
         "doc": "weight of other conditions' data as a share of the current one's", "dynamic": True})
     context_share_trials: int = field(default=5, metadata={
         "doc": "the current condition borrows context_share while it has at most this many trials, "
-               "in proportion less beyond (0 = always context_share)", "dynamic": True})
+               "in proportion less beyond, and nothing beyond if it has babbling of its own "
+               "(0 = always context_share)", "dynamic": True})
     context_young_steps: int = field(default=1500, metadata={
         "doc": "cap on optimiser steps per retraining while the current condition is young (a library of more "
                "than one condition, and at most context_share_trials trials of its own, none with that at 0; "
@@ -118,8 +119,9 @@ class LearnerConfig:
     context_rmse_ratio: float = field(default=1.5, metadata={
         "doc": "a stored condition tried after a change is taken back within this times its usual RMSE",
         "dynamic": True})
-    context_keep_babble: bool = field(default=True, metadata={
-        "doc": "babbling keeps its weight in every condition (not part of the other conditions' share)",
+    context_keep_babble: bool = field(default=False, metadata={
+        "doc": "babbling keeps its weight in every condition (false: it belongs to the condition it was "
+               "recorded in, and is part of the other conditions' share for the others)",
         "dynamic": True})
     context_rmse_change: float = field(default=3.0, metadata={
         "doc": "a trial run more than this times worse (RMSE) than its condition's usual says the plant changed "
