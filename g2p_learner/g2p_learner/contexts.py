@@ -58,8 +58,10 @@ class ContextConfig:
         rmse_ratio: a stored condition tried after a change is taken back if it ran the trial
             with at most this times its usual RMSE (or predicted it within ``ratio``).
         keep_babble: babbling keeps its own weight (``babble_weight``) in every condition
-            instead of counting among the other conditions' data: it is what covers the space
-            off the task's path.
+            instead of belonging to the condition it was recorded in (and counting among the
+            other conditions' data for the others). Off by default: on a body with more
+            friction the old body's babbling, at its full weight, outweighed the new body's
+            first trials and pulled one leg's maps into a divergence with the task memory.
         rmse_change: a trial whose RMSE is more than this times its condition's usual RMSE says
             the plant changed at half the held-out ``ratio`` (0: the held-out loss alone). Maps
             that have adapted to one body and meet another can predict its trial only a few times
