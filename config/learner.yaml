@@ -36,7 +36,7 @@ learner:
     context_keep_babble: false  # babbling keeps its weight in every condition (false: it belongs to the condition it was recorded in, and is part of the other conditions' share for the others) (run time)
     context_rmse_change: 3.0  # a trial run more than this times worse (RMSE) than its condition's usual says the plant changed at half context_ratio (0 = the held-out loss alone) (run time)
     task_memory_gain: 0.25  # trial-to-trial memory of the task (g2p_learner.task_memory): share of a trial's feedback term, by phase of the cycle, added to the maps' acceleration input of the next trials (0 = off) (run time)
-    task_memory_after: 5  # task memory: used and learned only after this many trials (while the maps still change fast it would count twice what they learn) (run time)
+    task_memory_after: 2  # task memory: used and learned only after this many trials (while the maps change fastest, in the first trials after babbling, it would count twice what they learn) (run time)
     task_memory_lead: 2  # task memory: the feedback of tick i goes to the feedforward of tick i - lead (run time)
     task_memory_leak: 0.0  # task memory: share of the feedforward forgotten at each update (0 = none) (run time)
     task_memory_smooth: 0.05  # task memory: Gaussian smoothing over the phase (s) (run time)

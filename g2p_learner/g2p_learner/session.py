@@ -130,9 +130,9 @@ class LearnerConfig:
         "doc": "trial-to-trial memory of the task (g2p_learner.task_memory): share of a trial's feedback term, by "
                "phase of the cycle, added to the maps' acceleration input of the next trials (0 = off)",
         "dynamic": True})
-    task_memory_after: int = field(default=5, metadata={
-        "doc": "task memory: used and learned only after this many trials (while the maps still change fast "
-               "it would count twice what they learn)", "dynamic": True})
+    task_memory_after: int = field(default=2, metadata={
+        "doc": "task memory: used and learned only after this many trials (while the maps change fastest, in "
+               "the first trials after babbling, it would count twice what they learn)", "dynamic": True})
     task_memory_lead: int = field(default=2, metadata={
         "doc": "task memory: the feedback of tick i goes to the feedforward of tick i - lead", "dynamic": True})
     task_memory_leak: float = field(default=0.0, metadata={
