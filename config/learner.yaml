@@ -55,6 +55,7 @@ learner:
     max_steps_refine: 600  # cap on steps per retraining (0 = none) (run time)
     min_steps_refine: 300  # at least this many optimiser steps per retraining, in whole epochs (short babbling runs; 0 = none) (run time)
     weight_decay: 0.0  # Adam weight decay
+    babble_prior: 0.6  # L2 prior on the weights in the training after babbling: Adam weight decay weight_decay + babble_prior / n over n pairs (1e-4 after 60 s of babbling, 2e-5 after 300 s; 0 = none); the retrainings after trials take weight_decay alone (run time)
     train_threads: 1  # torch threads for training
     train_threads_paused: 2  # torch threads for training while the learner has paused the simulation (pause_while_training with a driver serving /quad/pause): nothing else runs then; same weights, less time (run time)
     feedback: true  # position-error feedback in trials (run time)

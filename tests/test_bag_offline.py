@@ -246,3 +246,20 @@ def test_offline_phases_match_a_live_session_tick_for_tick(tmp_path):
     _same_data(live.dataset, offline.dataset)
     _same_maps(live.maps, offline.maps)
     assert [r.rmse_mean for r in rows[1:]] == [o.rmse_mean for o in results]
+
+
+def test_a_bag_from_before_a_parameter_existed_is_trained_as_its_learner_did():
+    from g2p_learner.offline_train import ADDED_LATER, ParamEvent, Recording, train
+    from g2p_learner.session import LearnerConfig
+
+    def prior(params, overrides=None):
+        lines = []
+        session, _ = train(Recording([], params, []), LearnerConfig(), overrides or {}, log=lines.append)
+        return session.config.babble_prior, lines
+
+    assert ADDED_LATER["babble_prior"] == 0.0 != LearnerConfig().babble_prior
+    value, lines = prior([ParamEvent(0, {"seed": 3, "kp": 400.0})])  # declared, without babble_prior
+    assert value == 0.0 and any("babble_prior" in line for line in lines)
+    assert prior([ParamEvent(0, {"seed": 3, "babble_prior": 1.2})])[0] == 1.2  # declared: its value
+    assert prior([])[0] == LearnerConfig().babble_prior  # no settings in the bag: the defaults
+    assert prior([ParamEvent(0, {"seed": 3})], {"babble_prior": 0.3})[0] == 0.3  # -p still wins

@@ -103,6 +103,23 @@ def test_a_fit_takes_its_own_step_size_and_keeps_the_adam_state():
             maps.fit(X, Y, epochs=1, step_size=bad)
 
 
+def test_a_fit_takes_its_own_weight_decay():
+    X, Y = _synthetic(2000)
+    norms = {}
+    for decay in (None, 0.05):
+        maps = InverseMaps(SMALL, seed=0)
+        maps.fit_scaler(X)
+        maps.fit(X, Y, weight_decay=decay)
+        assert maps._opt.param_groups[0]["weight_decay"] == (SMALL.weight_decay if decay is None else decay)
+        norms[decay] = float(sum((p.detach() ** 2).sum() for p in maps.params.values()))
+        maps.fit(X, Y, epochs=1)  # the next fit without one is back at the configured decay
+        assert maps._opt.param_groups[0]["weight_decay"] == SMALL.weight_decay
+    assert norms[0.05] < 0.8 * norms[None]  # the decay pulled the weights in
+    for bad in (-0.1, 1.0, float("nan")):
+        with pytest.raises(ValueError, match="weight_decay"):
+            maps.fit(X, Y, epochs=1, weight_decay=bad)
+
+
 def test_weights_steer_the_fit():
     X, Y = _synthetic(3000)
     Y2 = Y.copy()

@@ -87,6 +87,24 @@ def test_later_trials_retrain_at_the_refinement_step_size():
             dataclasses.replace(FAST, **bad).validate()
 
 
+def test_the_babbling_prior_decays_the_training_after_babbling_only():
+    rig = _rig(babble_prior=0.6, weight_decay=1e-6)
+    b = rig.babble(3.0, seed=1)
+    decay = rig.session.maps._opt.param_groups[0]["weight_decay"]
+    assert decay == pytest.approx(1e-6 + 0.6 / b.dataset_size)  # fades with the number of pairs
+    rig.refine(1, 2.0)
+    assert rig.session.maps._opt.param_groups[0]["weight_decay"] == 1e-6  # trials: weight_decay alone
+    norms = {}
+    for prior in (0.0, 50.0):
+        r = _rig(babble_prior=prior)
+        r.babble(3.0, seed=1)
+        norms[prior] = float(sum((p.detach() ** 2).sum() for p in r.session.maps.params.values()))
+    assert norms[50.0] < 0.8 * norms[0.0]
+    for bad in (-1.0, float("nan"), 101.0):
+        with pytest.raises(ValueError, match="babble_prior"):
+            dataclasses.replace(FAST, babble_prior=bad).validate()
+
+
 def _adam_steps(maps) -> int:
     return int(next(iter(maps._opt.state.values()))["step"])
 

@@ -200,7 +200,8 @@ class InverseMaps:
     # ------------------------------------------------------------------ training
     def fit(self, X: np.ndarray, Y: np.ndarray, weights: np.ndarray | None = None, *,
             warm_start: bool = True, epochs: int | None = None, max_steps: int = 0,
-            min_steps: int = 0, step_size: float = 0.0, threads: int = 0) -> tuple[float, float]:
+            min_steps: int = 0, step_size: float = 0.0, threads: int = 0,
+            weight_decay: float | None = None) -> tuple[float, float]:
         """Train on (X, Y); return (final weighted MSE over all data, seconds taken).
 
         Args:
@@ -214,21 +215,24 @@ class InverseMaps:
             min_steps: at least this many mini-batch steps, rounded up to whole epochs (0 = none);
                 ``max_steps`` still caps them.
             step_size: Adam's step size for this training (0 = ``config.learning_rate``).
+            threads: torch threads for this training (0 = ``config.threads``).
+            weight_decay: Adam's weight decay for this training (None = ``config.weight_decay``).
 
         Raises:
-            ValueError: on mismatched shapes, a step size out of range or when the scaler was
-                never fitted.
+            ValueError: on mismatched shapes, a step size or weight decay out of range or when
+                the scaler was never fitted.
         """
         if threads < 0:
             raise ValueError(f"threads must be >= 0, got {threads}")
         torch.set_num_threads(threads or self.config.threads)
         try:
-            return self._fit(X, Y, weights, warm_start, epochs, max_steps, min_steps, step_size)
+            return self._fit(X, Y, weights, warm_start, epochs, max_steps, min_steps, step_size, weight_decay)
         finally:
             if threads:
                 torch.set_num_threads(self.config.threads)
 
-    def _fit(self, X, Y, weights, warm_start, epochs, max_steps, min_steps, step_size) -> tuple[float, float]:
+    def _fit(self, X, Y, weights, warm_start, epochs, max_steps, min_steps, step_size,
+             weight_decay) -> tuple[float, float]:
         t0 = time.perf_counter()
         X = np.asarray(X, dtype=np.float64)
         Y = np.asarray(Y, dtype=np.float64)
@@ -240,6 +244,10 @@ class InverseMaps:
             raise ValueError("fit_scaler(babbling inputs) must be called before the first fit")
         if not 0 <= step_size < 1:
             raise ValueError(f"step_size must be in [0, 1), got {step_size}")
+        if weight_decay is None:
+            weight_decay = self.config.weight_decay
+        if not (np.isfinite(weight_decay) and 0 <= weight_decay < 1):
+            raise ValueError(f"weight_decay must be in [0, 1), got {weight_decay}")
         w = np.ones((N_LEGS, n)) if weights is None else np.asarray(weights, dtype=np.float64)
         if w.ndim == 1 and w.size == n:
             w = np.broadcast_to(w, (N_LEGS, n))
@@ -256,8 +264,9 @@ class InverseMaps:
         ws = torch.as_tensor(np.ascontiguousarray(w), dtype=torch.float32)
         if self._opt is None:
             self._opt = self._adam()
-        for group in self._opt.param_groups:  # the Adam state (moments) carries over; only the step changes
+        for group in self._opt.param_groups:  # the Adam state (moments) carries over; step and decay may change
             group["lr"] = step_size if step_size > 0 else self.config.learning_rate
+            group["weight_decay"] = float(weight_decay)
         bs = min(self.config.batch_size, n)
         steps_per_epoch = max(1, n // bs)
         total = epochs * steps_per_epoch

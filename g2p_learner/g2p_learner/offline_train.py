@@ -20,8 +20,10 @@ checkpoint.
 Settings: the learner's defaults, then ``--params-file`` (a ROS parameter file of the
 learner), then the values the learner node declared and changed on ``/parameter_events`` as
 recorded in the bag (changes apply from the next phase, as live), then ``-p`` (always
-wins). A phase the live learner did not complete (no trial result, or the bag ends inside it)
-is skipped, as the live learner discards it. With ``--resume`` the maps and data set of a
+wins). A bag whose learner declared its parameters but not one added since (``ADDED_LATER``)
+is trained with the value that learner had in effect (``babble_prior`` 0 before stop 25). A
+phase the live learner did not complete (no trial result, or the bag ends inside it) is
+skipped, as the live learner discards it. With ``--resume`` the maps and data set of a
 checkpoint are continued; phases already in it (same kind and first tick) are skipped.
 
 Writes a learner checkpoint to ``--out`` (``maps.pt``, ``dataset.npz``, ``progress.json``:
@@ -55,6 +57,9 @@ TOPIC_ACTIVATION = "/quad/activation"
 TOPIC_DESIRED = "/g2p/desired"
 TOPIC_RESULT = "/g2p/trial_result"
 TOPIC_PARAMS = "/parameter_events"
+# Learner parameters added after recordings existed, with the value that gives a recording which
+# does not declare them (its learner did not have them) the maps its learner trained.
+ADDED_LATER = {"babble_prior": 0.0}
 TOPICS = (TOPIC_JOINTS, TOPIC_ACTIVATION, TOPIC_DESIRED, TOPIC_RESULT, TOPIC_PARAMS)
 NS = 1_000_000_000
 RAD2DEG = 180.0 / math.pi
@@ -401,9 +406,14 @@ def train(recording: Recording, base: LearnerConfig, overrides: dict[str, Any], 
         OfflineError: for settings that do not validate, or an unreadable checkpoint.
     """
     events = list(recording.params) if use_bag_params else []
+    declared = {name for ev in events for name in ev.values}
+    older = {name: value for name, value in ADDED_LATER.items() if events and name not in declared}
+    if older:
+        log(f"[offline] the bag's learner did not have {', '.join(sorted(older))}: "
+            f"training as it did ({', '.join(f'{k}={v}' for k, v in sorted(older.items()))})")
 
     def settings(upto_ns: int) -> LearnerConfig:
-        cfg = base
+        cfg = apply_settings(base, older, strict=True) if older else base
         for ev in events:
             if ev.log_ns <= upto_ns:
                 cfg = apply_settings(cfg, ev.values, strict=False)

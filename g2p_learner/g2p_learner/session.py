@@ -164,6 +164,10 @@ class LearnerConfig:
         "doc": "at least this many optimiser steps per retraining, in whole epochs (short babbling runs; 0 = none)",
         "dynamic": True})
     weight_decay: float = field(default=0.0, metadata={"doc": "Adam weight decay"})
+    babble_prior: float = field(default=0.6, metadata={
+        "doc": "L2 prior on the weights in the training after babbling: Adam weight decay weight_decay + "
+               "babble_prior / n over n pairs (1e-4 after 60 s of babbling, 2e-5 after 300 s; 0 = none); "
+               "the retrainings after trials take weight_decay alone", "dynamic": True})
     train_threads: int = field(default=1, metadata={"doc": "torch threads for training"})
     train_threads_paused: int = field(default=2, metadata={
         "doc": "torch threads for training while the learner has paused the simulation (pause_while_training "
@@ -255,6 +259,10 @@ class LearnerConfig:
             raise ValueError(f"control_rate must be in [1, 5000] Hz, got {self.control_rate}")
         if not 0 <= self.limit_margin <= 0.5:
             raise ValueError(f"limit_margin must be in [0, 0.5] rad, got {self.limit_margin}")
+        if not (np.isfinite(self.babble_prior) and 0 <= self.babble_prior <= 100):
+            raise ValueError(f"babble_prior must be in [0, 100], got {self.babble_prior}")
+        if not self.weight_decay < 0.5:
+            raise ValueError(f"weight_decay must be < 0.5, got {self.weight_decay}")
         if not 0 <= self.min_steps_babble <= 1_000_000:
             raise ValueError(f"min_steps_babble must be in 0..1000000, got {self.min_steps_babble}")
         if not 0 <= self.min_steps_refine <= 1_000_000:
@@ -626,8 +634,12 @@ class LearnerSession:
         self.maps.fit_scaler(Xb, self.dataset.free_mask(Xb))
         # At least min_steps_babble optimiser steps: a short babbling run gives few steps per epoch,
         # and its maps would otherwise stop far from where the data lead them.
+        # A prior that fades with the data: few babbling pairs leave the maps free where they have
+        # none (large accelerations far from the pairs), and a decay keeps them smooth there.
+        decay = self.config.weight_decay + min(self.config.babble_prior / X.shape[1], 0.5)
         loss, secs = self.maps.fit(X, Y, self._weights(), epochs=self.config.epochs_babble,
-                                   min_steps=self.config.min_steps_babble, threads=threads)
+                                   min_steps=self.config.min_steps_babble, threads=threads,
+                                   weight_decay=decay)
         self.log(f"babbling: {len(seg)} ticks, {n_new} pairs, data set {len(self.dataset)}, "
                  f"loss {loss:.5f}, training {secs:.2f} s")
         return BabbleOutcome(n_new, len(self.dataset), loss, secs, float(seg.t_s[0]), float(seg.t_s[-1]))
@@ -682,7 +694,7 @@ class LearnerSession:
         cfg = self.config.maps()
         return self.maps.fit(X, Y, self._weights(), epochs=cfg.epochs_refine, max_steps=self._step_cap(),
                              min_steps=self.config.min_steps_refine, step_size=self.refine_step_size(),
-                             threads=threads)
+                             threads=threads, weight_decay=self.config.weight_decay)
 
     def refine_step_size(self) -> float:
         """Adam's step size of the retraining after the trial just appended.
