@@ -409,11 +409,12 @@ def train(recording: Recording, base: LearnerConfig, overrides: dict[str, Any], 
     declared = {name for ev in events for name in ev.values}
     older = {name: value for name, value in ADDED_LATER.items() if events and name not in declared}
     if older:
-        log(f"[offline] the bag's learner did not have {', '.join(sorted(older))}: "
-            f"training as it did ({', '.join(f'{k}={v}' for k, v in sorted(older.items()))})")
+        said = ", ".join(f"{k}={v}" for k, v in sorted(older.items()))
+        log(f"[offline] the bag's learner did not have these settings: training with {said}, as it did")
+        base = apply_settings(base, older, strict=True)
 
     def settings(upto_ns: int) -> LearnerConfig:
-        cfg = apply_settings(base, older, strict=True) if older else base
+        cfg = base
         for ev in events:
             if ev.log_ns <= upto_ns:
                 cfg = apply_settings(cfg, ev.values, strict=False)

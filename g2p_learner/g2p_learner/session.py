@@ -694,7 +694,7 @@ class LearnerSession:
         cfg = self.config.maps()
         return self.maps.fit(X, Y, self._weights(), epochs=cfg.epochs_refine, max_steps=self._step_cap(),
                              min_steps=self.config.min_steps_refine, step_size=self.refine_step_size(),
-                             threads=threads, weight_decay=self.config.weight_decay)
+                             threads=threads)  # the maps' own weight_decay
 
     def refine_step_size(self) -> float:
         """Adam's step size of the retraining after the trial just appended.
