@@ -360,10 +360,10 @@ def test_session_switches_maps_mid_trial_and_splits_the_record(background):
     from quad_sim_driver.plant import PlantConfig
 
     lines = []
-    # babble_prior 0: 4 s of babbling (392 pairs) would take a decay of 1.5e-3, and this test is
-    # about the hand-over, not about maps from a few seconds of babbling.
+    # No decay after babbling: 4 s of babbling (392 pairs) would take the largest (babble_decay's cap
+    # of 1), and this test is about the hand-over, not about maps from a few seconds of babbling.
     cfg = LearnerConfig(epochs_babble=3, epochs_refine=1, hidden=16, seed=3, contexts=True, context_check_s=1.0,
-                        babble_prior=0.0)
+                        babble_prior=0.0, babble_decay=0.0)
     rig = InProcessRig(cfg, plant_config=PlantConfig(seed=3), rest_s=0.2, log=lines.append)
     rig.session.background_checks = background
     rig.babble(4.0, seed=1)

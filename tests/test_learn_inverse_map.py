@@ -120,6 +120,39 @@ def test_a_fit_takes_its_own_weight_decay():
             maps.fit(X, Y, epochs=1, weight_decay=bad)
 
 
+def test_a_decoupled_decay_is_adamw_for_one_fit():
+    X, Y = _synthetic(2000)
+    ours = InverseMaps(SMALL, seed=0)
+    ours.fit_scaler(X)
+    ours.fit(X, Y, epochs=4, decoupled_decay=0.5)
+    # The same training with torch's own AdamW (its decay decoupled from the gradient).
+    ref = InverseMaps(SMALL, seed=0)
+    ref.fit_scaler(X)
+    ref._opt = torch.optim.AdamW(list(ref.params.values()), lr=SMALL.learning_rate, weight_decay=0.5)
+    ref.fit(X, Y, epochs=4, weight_decay=0.5)
+    for name, p in ours.params.items():
+        torch.testing.assert_close(p, ref.params[name], rtol=1e-5, atol=1e-6)
+    plain = InverseMaps(SMALL, seed=0)
+    plain.fit_scaler(X)
+    plain.fit(X, Y, epochs=4)
+    assert not torch.allclose(plain.params["w1"], ours.params["w1"], rtol=1e-3, atol=1e-4)
+    def norm(m):
+        return float(sum((p.detach() ** 2).sum() for p in m.params.values()))
+
+    assert norm(ours) < norm(plain)  # the decay pulled the weights in
+    with pytest.raises(ValueError, match="decoupled_decay"):
+        ours.fit(X, Y, epochs=1, decoupled_decay=-0.1)
+    with pytest.raises(ValueError, match="decoupled_decay"):
+        ours.fit(X, Y, epochs=1, decoupled_decay=float("nan"))
+    with pytest.raises(ValueError, match="decoupled_decay"):  # the step would flip the weights' sign
+        ours.fit(X, Y, epochs=1, decoupled_decay=1.0 / SMALL.learning_rate)
+    before = {k: v.clone() for k, v in ours.params.items()}
+    with pytest.raises(ValueError):
+        ours.fit(X, Y, epochs=1, decoupled_decay=-1.0)
+    for k, v in ours.params.items():  # a refused fit leaves the maps as they were
+        assert torch.equal(v, before[k])
+
+
 def test_weights_steer_the_fit():
     X, Y = _synthetic(3000)
     Y2 = Y.copy()

@@ -105,6 +105,34 @@ def test_the_babbling_prior_decays_the_training_after_babbling_only():
             dataclasses.replace(FAST, babble_prior=bad).validate()
 
 
+def test_the_decoupled_babbling_decay_fades_with_the_pairs_and_spares_the_retrainings(monkeypatch):
+    from g2p_learner import inverse_map
+
+    calls, fit = [], inverse_map.InverseMaps.fit
+
+    def recording_fit(self, *args, **kwargs):  # the real fit, with its decay noted
+        calls.append(kwargs.get("decoupled_decay", 0.0))
+        return fit(self, *args, **kwargs)
+
+    monkeypatch.setattr(inverse_map.InverseMaps, "fit", recording_fit)
+    rig = _rig(babble_decay=600.0)
+    b = rig.babble(3.0, seed=1)
+    rig.refine(1, 2.0)
+    monkeypatch.undo()
+    assert calls[0] == pytest.approx(min(600.0 / b.dataset_size, 1.0))  # the training after babbling
+    assert calls[1:] == [0.0]  # the retraining after the trial: none
+    assert _rig(babble_decay=1e5).session.config.babble_decay == 1e5
+    norms = {}
+    for decay in (0.0, 2000.0):
+        r = _rig(babble_decay=decay)
+        r.babble(3.0, seed=1)
+        norms[decay] = float(sum((p.detach() ** 2).sum() for p in r.session.maps.params.values()))
+    assert norms[2000.0] < 0.9 * norms[0.0]
+    for bad in (-1.0, float("nan"), float("inf"), 2e6):
+        with pytest.raises(ValueError, match="babble_decay"):
+            dataclasses.replace(FAST, babble_decay=bad).validate()
+
+
 def _adam_steps(maps) -> int:
     return int(next(iter(maps._opt.state.values()))["step"])
 

@@ -201,7 +201,7 @@ class InverseMaps:
     def fit(self, X: np.ndarray, Y: np.ndarray, weights: np.ndarray | None = None, *,
             warm_start: bool = True, epochs: int | None = None, max_steps: int = 0,
             min_steps: int = 0, step_size: float = 0.0, threads: int = 0,
-            weight_decay: float | None = None) -> tuple[float, float]:
+            weight_decay: float | None = None, decoupled_decay: float = 0.0) -> tuple[float, float]:
         """Train on (X, Y); return (final weighted MSE over all data, seconds taken).
 
         Args:
@@ -217,22 +217,27 @@ class InverseMaps:
             step_size: Adam's step size for this training (0 = ``config.learning_rate``).
             threads: torch threads for this training (0 = ``config.threads``).
             weight_decay: Adam's weight decay for this training (None = ``config.weight_decay``).
+                It is added to the gradient, so Adam scales it with the gradient's running size.
+            decoupled_decay: a decay applied apart from the gradient, as AdamW does, for this
+                training only: before every step each weight is scaled by
+                ``1 - step size x decoupled_decay`` (0 = none).
 
         Raises:
-            ValueError: on mismatched shapes, a step size or weight decay out of range or when
-                the scaler was never fitted.
+            ValueError: on mismatched shapes, a step size or decay out of range or when the
+                scaler was never fitted.
         """
         if threads < 0:
             raise ValueError(f"threads must be >= 0, got {threads}")
         torch.set_num_threads(threads or self.config.threads)
         try:
-            return self._fit(X, Y, weights, warm_start, epochs, max_steps, min_steps, step_size, weight_decay)
+            return self._fit(X, Y, weights, warm_start, epochs, max_steps, min_steps, step_size, weight_decay,
+                             decoupled_decay)
         finally:
             if threads:
                 torch.set_num_threads(self.config.threads)
 
     def _fit(self, X, Y, weights, warm_start, epochs, max_steps, min_steps, step_size,
-             weight_decay) -> tuple[float, float]:
+             weight_decay, decoupled_decay) -> tuple[float, float]:
         t0 = time.perf_counter()
         X = np.asarray(X, dtype=np.float64)
         Y = np.asarray(Y, dtype=np.float64)
@@ -248,6 +253,11 @@ class InverseMaps:
             weight_decay = self.config.weight_decay
         if not (np.isfinite(weight_decay) and 0 <= weight_decay < 1):
             raise ValueError(f"weight_decay must be in [0, 1), got {weight_decay}")
+        lr = step_size if step_size > 0 else self.config.learning_rate
+        if not (np.isfinite(decoupled_decay) and decoupled_decay >= 0 and lr * decoupled_decay < 1):
+            raise ValueError(f"decoupled_decay must be >= 0 with step size x decoupled_decay < 1, "
+                             f"got {decoupled_decay} (step size {lr})")
+        shrink = 1.0 - lr * decoupled_decay
         w = np.ones((N_LEGS, n)) if weights is None else np.asarray(weights, dtype=np.float64)
         if w.ndim == 1 and w.size == n:
             w = np.broadcast_to(w, (N_LEGS, n))
@@ -265,7 +275,7 @@ class InverseMaps:
         if self._opt is None:
             self._opt = self._adam()
         for group in self._opt.param_groups:  # the Adam state (moments) carries over; step and decay may change
-            group["lr"] = step_size if step_size > 0 else self.config.learning_rate
+            group["lr"] = lr
             group["weight_decay"] = float(weight_decay)
         bs = min(self.config.batch_size, n)
         steps_per_epoch = max(1, n // bs)
@@ -275,6 +285,7 @@ class InverseMaps:
         if max_steps > 0:
             total = min(total, max_steps)
         step, m = 0, self._members
+        params = list(self.params.values())
         # Inputs, targets and weights side by side, one row per (leg, sample): a mini-batch of
         # every network is then one gather. Row leg * n + i is sample i of that leg.
         table = torch.cat([xs, ys, ws.unsqueeze(2)], dim=2).reshape(N_LEGS * n, N_INPUTS + N_OUTPUTS + 1)
@@ -289,6 +300,10 @@ class InverseMaps:
                 rows = (leg_rows + idx.view(m, 1, -1).expand(m, N_LEGS, -1).reshape(m * N_LEGS, -1)).view(-1)
                 batch = table.index_select(0, rows).view(m * N_LEGS, -1, N_INPUTS + N_OUTPUTS + 1)
                 self._set_gradients(batch[..., :N_INPUTS], batch[..., N_INPUTS:-1], batch[..., -1])
+                if shrink != 1.0:  # AdamW's order: the decay, then the step from the gradient
+                    with torch.no_grad():
+                        for p in params:
+                            p.mul_(shrink)
                 self._opt.step()
                 step += 1
         self.trained = True

@@ -21,7 +21,8 @@ Settings: the learner's defaults, then ``--params-file`` (a ROS parameter file o
 learner), then the values the learner node declared and changed on ``/parameter_events`` as
 recorded in the bag (changes apply from the next phase, as live), then ``-p`` (always
 wins). A bag whose learner declared its parameters but not one added since (``ADDED_LATER``)
-is trained with the value that learner had in effect (``babble_prior`` 0 before stop 25). A
+is trained with the value that learner had in effect (``babble_prior`` 0 before stop 25,
+``babble_decay`` 0 before stop 26). A
 phase the live learner did not complete (no trial result, or the bag ends inside it) is
 skipped, as the live learner discards it. With ``--resume`` the maps and data set of a
 checkpoint are continued; phases already in it (same kind and first tick) are skipped.
@@ -59,7 +60,7 @@ TOPIC_RESULT = "/g2p/trial_result"
 TOPIC_PARAMS = "/parameter_events"
 # Learner parameters added after recordings existed, with the value that gives a recording which
 # does not declare them (its learner did not have them) the maps its learner trained.
-ADDED_LATER = {"babble_prior": 0.0}
+ADDED_LATER = {"babble_prior": 0.0, "babble_decay": 0.0}
 TOPICS = (TOPIC_JOINTS, TOPIC_ACTIVATION, TOPIC_DESIRED, TOPIC_RESULT, TOPIC_PARAMS)
 NS = 1_000_000_000
 RAD2DEG = 180.0 / math.pi

@@ -164,10 +164,15 @@ class LearnerConfig:
         "doc": "at least this many optimiser steps per retraining, in whole epochs (short babbling runs; 0 = none)",
         "dynamic": True})
     weight_decay: float = field(default=0.0, metadata={"doc": "Adam weight decay"})
-    babble_prior: float = field(default=0.6, metadata={
+    babble_prior: float = field(default=0.0, metadata={
         "doc": "L2 prior on the weights in the training after babbling: Adam weight decay weight_decay + "
                "babble_prior / n over n pairs (1e-4 after 60 s of babbling, 2e-5 after 300 s; 0 = none); "
                "the retrainings after trials take weight_decay alone", "dynamic": True})
+    babble_decay: float = field(default=1800.0, metadata={
+        "doc": "decoupled (AdamW) weight decay in the training after babbling, min(babble_decay / n, 1) over n "
+               "pairs: before every optimiser step the weights are scaled by 1 - learning_rate x that "
+               "(0.3 after 60 s of babbling, 0.06 after 300 s; 0 = none); unlike babble_prior's decay it does "
+               "not scale with the gradient; the retrainings after trials have none", "dynamic": True})
     train_threads: int = field(default=1, metadata={"doc": "torch threads for training"})
     train_threads_paused: int = field(default=2, metadata={
         "doc": "torch threads for training while the learner has paused the simulation (pause_while_training "
@@ -261,6 +266,8 @@ class LearnerConfig:
             raise ValueError(f"limit_margin must be in [0, 0.5] rad, got {self.limit_margin}")
         if not (np.isfinite(self.babble_prior) and 0 <= self.babble_prior <= 100):
             raise ValueError(f"babble_prior must be in [0, 100], got {self.babble_prior}")
+        if not (np.isfinite(self.babble_decay) and 0 <= self.babble_decay <= 1e6):
+            raise ValueError(f"babble_decay must be in [0, 1e6], got {self.babble_decay}")
         if not self.weight_decay < 0.5:
             raise ValueError(f"weight_decay must be < 0.5, got {self.weight_decay}")
         if not 0 <= self.min_steps_babble <= 1_000_000:
@@ -636,10 +643,12 @@ class LearnerSession:
         # and its maps would otherwise stop far from where the data lead them.
         # A prior that fades with the data: few babbling pairs leave the maps free where they have
         # none (large accelerations far from the pairs), and a decay keeps them smooth there.
-        decay = self.config.weight_decay + min(self.config.babble_prior / X.shape[1], 0.5)
+        # babble_decay's is decoupled from the gradient (AdamW), babble_prior's is added to it.
+        n = X.shape[1]
+        decay = self.config.weight_decay + min(self.config.babble_prior / n, 0.5)
         loss, secs = self.maps.fit(X, Y, self._weights(), epochs=self.config.epochs_babble,
                                    min_steps=self.config.min_steps_babble, threads=threads,
-                                   weight_decay=decay)
+                                   weight_decay=decay, decoupled_decay=min(self.config.babble_decay / n, 1.0))
         self.log(f"babbling: {len(seg)} ticks, {n_new} pairs, data set {len(self.dataset)}, "
                  f"loss {loss:.5f}, training {secs:.2f} s")
         return BabbleOutcome(n_new, len(self.dataset), loss, secs, float(seg.t_s[0]), float(seg.t_s[-1]))
