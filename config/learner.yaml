@@ -56,7 +56,7 @@ learner:
     min_steps_refine: 300  # at least this many optimiser steps per retraining, in whole epochs (short babbling runs; 0 = none) (run time)
     weight_decay: 0.0  # Adam weight decay
     babble_prior: 0.0  # L2 prior on the weights in the training after babbling: Adam weight decay weight_decay + babble_prior / n over n pairs (1e-4 after 60 s of babbling, 2e-5 after 300 s; 0 = none); the retrainings after trials take weight_decay alone (run time)
-    babble_decay: 1800.0  # decoupled (AdamW) weight decay in the training after babbling, min(babble_decay / n, 1) over n pairs: before every optimiser step the weights are scaled by 1 - learning_rate x that (0.3 after 60 s of babbling, 0.06 after 300 s; 0 = none); unlike babble_prior's decay it does not scale with the gradient; the retrainings after trials have none (run time)
+    babble_decay: 2700.0  # decoupled (AdamW) weight decay in the training after babbling, min(babble_decay / n, 1) over n pairs: before every optimiser step the weights are scaled by 1 - learning_rate x that (0.45 after 60 s of babbling, 0.09 after 300 s; 0 = none); unlike babble_prior's decay it does not scale with the gradient; the retrainings after trials have none (run time)
     train_threads: 1  # torch threads for training
     train_threads_paused: 2  # torch threads for training while the learner has paused the simulation (pause_while_training with a driver serving /quad/pause): nothing else runs then; same weights, less time (run time)
     feedback: true  # position-error feedback in trials (run time)

@@ -168,10 +168,10 @@ class LearnerConfig:
         "doc": "L2 prior on the weights in the training after babbling: Adam weight decay weight_decay + "
                "babble_prior / n over n pairs (1e-4 after 60 s of babbling, 2e-5 after 300 s; 0 = none); "
                "the retrainings after trials take weight_decay alone", "dynamic": True})
-    babble_decay: float = field(default=1800.0, metadata={
+    babble_decay: float = field(default=2700.0, metadata={
         "doc": "decoupled (AdamW) weight decay in the training after babbling, min(babble_decay / n, 1) over n "
                "pairs: before every optimiser step the weights are scaled by 1 - learning_rate x that "
-               "(0.3 after 60 s of babbling, 0.06 after 300 s; 0 = none); unlike babble_prior's decay it does "
+               "(0.45 after 60 s of babbling, 0.09 after 300 s; 0 = none); unlike babble_prior's decay it does "
                "not scale with the gradient; the retrainings after trials have none", "dynamic": True})
     train_threads: int = field(default=1, metadata={"doc": "torch threads for training"})
     train_threads_paused: int = field(default=2, metadata={
