@@ -136,19 +136,16 @@ def test_a_decoupled_decay_is_adamw_for_one_fit():
     plain.fit_scaler(X)
     plain.fit(X, Y, epochs=4)
     assert not torch.allclose(plain.params["w1"], ours.params["w1"], rtol=1e-3, atol=1e-4)
+
     def norm(m):
         return float(sum((p.detach() ** 2).sum() for p in m.params.values()))
 
     assert norm(ours) < norm(plain)  # the decay pulled the weights in
-    with pytest.raises(ValueError, match="decoupled_decay"):
-        ours.fit(X, Y, epochs=1, decoupled_decay=-0.1)
-    with pytest.raises(ValueError, match="decoupled_decay"):
-        ours.fit(X, Y, epochs=1, decoupled_decay=float("nan"))
-    with pytest.raises(ValueError, match="decoupled_decay"):  # the step would flip the weights' sign
-        ours.fit(X, Y, epochs=1, decoupled_decay=1.0 / SMALL.learning_rate)
     before = {k: v.clone() for k, v in ours.params.items()}
-    with pytest.raises(ValueError):
-        ours.fit(X, Y, epochs=1, decoupled_decay=-1.0)
+    # -0.1, NaN, and a step that would flip the weights' sign are refused
+    for bad in (-0.1, float("nan"), 1.0 / SMALL.learning_rate):
+        with pytest.raises(ValueError, match="decoupled_decay"):
+            ours.fit(X, Y, epochs=1, decoupled_decay=bad)
     for k, v in ours.params.items():  # a refused fit leaves the maps as they were
         assert torch.equal(v, before[k])
 
