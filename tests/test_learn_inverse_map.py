@@ -19,6 +19,10 @@ def _synthetic(n=4000, seed=0):
     return X, Y
 
 
+def _weight_norm(maps) -> float:
+    return float(sum((p.detach() ** 2).sum() for p in maps.params.values()))
+
+
 def test_scaler_uses_the_babbling_spread():
     X, _ = _synthetic()
     maps = InverseMaps(SMALL, seed=0)
@@ -111,7 +115,7 @@ def test_a_fit_takes_its_own_weight_decay():
         maps.fit_scaler(X)
         maps.fit(X, Y, weight_decay=decay)
         assert maps._opt.param_groups[0]["weight_decay"] == (SMALL.weight_decay if decay is None else decay)
-        norms[decay] = float(sum((p.detach() ** 2).sum() for p in maps.params.values()))
+        norms[decay] = _weight_norm(maps)
         maps.fit(X, Y, epochs=1)  # the next fit without one is back at the configured decay
         assert maps._opt.param_groups[0]["weight_decay"] == SMALL.weight_decay
     assert norms[0.05] < 0.8 * norms[None]  # the decay pulled the weights in
@@ -136,11 +140,7 @@ def test_a_decoupled_decay_is_adamw_for_one_fit():
     plain.fit_scaler(X)
     plain.fit(X, Y, epochs=4)
     assert not torch.allclose(plain.params["w1"], ours.params["w1"], rtol=1e-3, atol=1e-4)
-
-    def norm(m):
-        return float(sum((p.detach() ** 2).sum() for p in m.params.values()))
-
-    assert norm(ours) < norm(plain)  # the decay pulled the weights in
+    assert _weight_norm(ours) < _weight_norm(plain)  # the decay pulled the weights in
     before = {k: v.clone() for k, v in ours.params.items()}
     # -0.1, NaN, and a step that would flip the weights' sign are refused
     for bad in (-0.1, float("nan"), 1.0 / SMALL.learning_rate):

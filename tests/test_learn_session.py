@@ -87,6 +87,13 @@ def test_later_trials_retrain_at_the_refinement_step_size():
             dataclasses.replace(FAST, **bad).validate()
 
 
+def _weight_norm_after_babbling(**changes) -> float:
+    """Squared norm of all weights after 3 s of babbling with these settings."""
+    r = _rig(**changes)
+    r.babble(3.0, seed=1)
+    return float(sum((p.detach() ** 2).sum() for p in r.session.maps.params.values()))
+
+
 def test_the_babbling_prior_decays_the_training_after_babbling_only():
     rig = _rig(babble_prior=0.6, weight_decay=1e-6)
     b = rig.babble(3.0, seed=1)
@@ -94,12 +101,7 @@ def test_the_babbling_prior_decays_the_training_after_babbling_only():
     assert decay == pytest.approx(1e-6 + 0.6 / b.dataset_size)  # fades with the number of pairs
     rig.refine(1, 2.0)
     assert rig.session.maps._opt.param_groups[0]["weight_decay"] == 1e-6  # trials: weight_decay alone
-    norms = {}
-    for prior in (0.0, 50.0):
-        r = _rig(babble_prior=prior)
-        r.babble(3.0, seed=1)
-        norms[prior] = float(sum((p.detach() ** 2).sum() for p in r.session.maps.params.values()))
-    assert norms[50.0] < 0.8 * norms[0.0]
+    assert _weight_norm_after_babbling(babble_prior=50.0) < 0.8 * _weight_norm_after_babbling(babble_prior=0.0)
     for bad in (-1.0, float("nan"), 101.0):
         with pytest.raises(ValueError, match="babble_prior"):
             dataclasses.replace(FAST, babble_prior=bad).validate()
@@ -122,12 +124,7 @@ def test_the_decoupled_babbling_decay_fades_with_the_pairs_and_spares_the_retrai
     assert calls[0] == pytest.approx(min(600.0 / b.dataset_size, 1.0))  # the training after babbling
     assert calls[1:] == [0.0]  # the retraining after the trial: none
     assert _rig(babble_decay=1e5).session.config.babble_decay == 1e5
-    norms = {}
-    for decay in (0.0, 2000.0):
-        r = _rig(babble_decay=decay)
-        r.babble(3.0, seed=1)
-        norms[decay] = float(sum((p.detach() ** 2).sum() for p in r.session.maps.params.values()))
-    assert norms[2000.0] < 0.9 * norms[0.0]
+    assert _weight_norm_after_babbling(babble_decay=2000.0) < 0.9 * _weight_norm_after_babbling(babble_decay=0.0)
     for bad in (-1.0, float("nan"), float("inf"), 2e6):
         with pytest.raises(ValueError, match="babble_decay"):
             dataclasses.replace(FAST, babble_decay=bad).validate()
