@@ -10,7 +10,7 @@ from g2p_common.messages import joint_state_msg, motor_command_msg, parse_motor_
 from g2p_common.names import JOINT_NAMES, TENDON_NAMES
 from g2p_common.robot import RobotState
 from g2p_common.timeutil import s_to_stamp, stamp_to_ns
-from g2p_common.validate import BadArrayError
+from g2p_common.validate import BadArrayError, finite_array
 from g2p_msgs.msg import MotorCommand
 
 
@@ -44,3 +44,18 @@ def test_motor_command_round_trip_and_rejections():
             parse_motor_command(msg)
     with pytest.raises(BadArrayError):
         motor_command_msg(np.ones(3), s_to_stamp(0.0))
+
+
+def test_finite_array_checks_every_value_and_returns_a_copy():
+    src = np.array([[1.0, 2.0], [3.0, 4.0]])
+    out = finite_array(src, 4, "x")
+    out[0] = 9.0
+    assert src[0, 0] == 1.0 and out.dtype == np.float64 and out.shape == (4,)
+    # Large finite values pass; NaN or inf among them do not, and the message counts them.
+    assert list(finite_array([1e200, -1e300, 0.5], 3, "x")) == [1e200, -1e300, 0.5]
+    for bad in ([1e200, math.nan, 1.0], [math.inf, 1.0, 2.0], [-math.inf] * 3):
+        with pytest.raises(BadArrayError, match=r"x: \d value\(s\) are NaN or infinite"):
+            finite_array(bad, 3, "x")
+    with pytest.raises(BadArrayError, match="expected 3 values, got 2"):
+        finite_array([1.0, 2.0], 3, "x")
+    assert finite_array([], None, "x").size == 0

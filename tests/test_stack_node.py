@@ -7,13 +7,20 @@ import threading
 import time
 
 import pytest
+import rclpy
+from builtin_interfaces.msg import Time as RosTime
 from conftest import REPO, wait_for
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
 from rosnode import TestNode
 from sensor_msgs.msg import JointState
 
 from g2p_common.qos import CONTROL, EVENTS
 from g2p_common.timeutil import stamp_to_ns
-from g2p_learner.stack_node import STACK_NODES, parse_nodes
+from g2p_learner.stack_node import STACK_NODES, parse_nodes, share_clock
 from g2p_msgs.msg import Activation, TrialResult
 from g2p_msgs.srv import Babble, Refine
 
@@ -29,6 +36,46 @@ def test_parse_nodes_keeps_start_order_and_refuses_unknown_names():
         parse_nodes("learner,planner")
     with pytest.raises(ValueError, match="empty"):
         parse_nodes(" , ")
+
+
+@pytest.mark.ros
+def test_share_clock_feeds_every_node_on_sim_time_from_one_subscription(ros_domain):
+    context = Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    try:
+        def node(name: str, sim: bool) -> Node:
+            n = Node(name, context=context, parameter_overrides=[Parameter("use_sim_time", value=sim)])
+            executor.add_node(n)
+            return n
+
+        wall, a, b, c = node("wall", False), node("a", True), node("b", True), node("c", True)
+        assert share_clock([wall, a]) is None  # one node on sim time keeps its own subscription
+        sub = share_clock([wall, a, b, c])
+        clock_subs = {n.get_name(): [s for s in n.subscriptions if s.topic_name == "/clock"]
+                      for n in (wall, a, b, c)}
+        assert clock_subs == {"wall": [], "a": [], "b": [], "c": [sub]}
+        pub = wall.create_publisher(Clock, "/clock", 10)
+        assert [n.get_clock().now().nanoseconds for n in (a, b, c)] == [0] * 3  # no /clock yet
+        t = 123_450_000_000
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and not all(n.get_clock().now().nanoseconds == t for n in (a, b, c)):
+            pub.publish(Clock(clock=RosTime(sec=123, nanosec=450_000_000)))
+            executor.spin_once(timeout_sec=0.05)
+        assert [n.get_clock().now().nanoseconds for n in (a, b, c)] == [t] * 3
+        assert wall.get_clock().now().nanoseconds > 1e18  # the system's clock
+        # use_sim_time still switches a node's clock; the shared feed goes on for the others.
+        b.set_parameters([Parameter("use_sim_time", value=False)])
+        assert b.get_clock().now().nanoseconds > 1e18
+        pub.publish(Clock(clock=RosTime(sec=124)))
+        wait_for(lambda: executor.spin_once(timeout_sec=0.05) or a.get_clock().now().nanoseconds == 124e9,
+                 20, "the next clock message")
+        assert c.get_clock().now().nanoseconds == 124e9
+        b.set_parameters([Parameter("use_sim_time", value=True)])
+        assert b.get_clock().now().nanoseconds == 124e9
+    finally:
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)
 
 
 @pytest.mark.ros
@@ -57,6 +104,9 @@ def test_stack_runs_babble_and_a_trial_with_the_contract_names(procs, tmp_path):
         tn.node.create_subscription(TrialResult, "/g2p/trial_result", results.append, EVENTS)
         wait_for(lambda: {"sim_driver", "trajectory_generator", "tension_controller", "learner",
                           "learner_services"} <= set(tn.node.get_node_names()), 30, "the stack's five nodes")
+        # One /clock reader in the stack (share_clock), however many of its nodes are on sim time.
+        wait_for(lambda: [i.node_name for i in tn.node.get_subscriptions_info_by_topic("/clock")] == ["learner"],
+                 30, "the stack's one /clock subscription")
         babble = tn.call(Babble, "/g2p/babble", Babble.Request(duration=10.0, seed=4), timeout_s=300)
         assert babble.success, babble.message
         assert babble.samples > 900

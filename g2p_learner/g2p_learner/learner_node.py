@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 from trajectory_msgs.msg import JointTrajectory
@@ -116,7 +117,10 @@ class LearnerNode(Node):
         self._des_msg.joint_names = list(JOINT_NAMES)
         # The services live on their own node and thread, so that a call may wait for minutes
         # of robot time while this node's executor keeps answering ticks.
-        self._srv_node = Node("learner_services", context=self.context)
+        # It stamps nothing and times its waits on the wall clock, so it keeps off /clock: a
+        # subscriber there would take every tick's clock message for nothing.
+        self._srv_node = Node("learner_services", context=self.context,
+                              parameter_overrides=[Parameter("use_sim_time", value=False)])
         self._srv_node.create_service(Babble, "/g2p/babble", self._on_babble)
         self._srv_node.create_service(Refine, "/g2p/refine", self._on_refine)
         self._pause_client = self._srv_node.create_client(SetBool, "/quad/pause")

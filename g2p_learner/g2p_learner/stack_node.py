@@ -17,7 +17,8 @@ in config/ are)::
         --params-file config/sim_driver.yaml --params-file config/trajectory_generator.yaml \
         --params-file config/tension_controller.yaml --params-file config/learner.yaml
 
-``use_sim_time`` is set by the stack itself (false for sim_driver, true for the others); a
+``use_sim_time`` is set by the stack itself (false for sim_driver, true for the others), and
+the nodes on sim time take it from one /clock subscription between them (:func:`share_clock`); a
 ``-p NAME:=VALUE`` on the command line would reach every node that declares NAME, so give
 node-specific values in a parameter file instead. ``--nodes`` (before ``--ros-args``) picks a
 subset, e.g. ``--nodes trajectory_generator,tension_controller,learner`` to run the learning
@@ -27,10 +28,15 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription
+from rclpy.time import Time
+from rclpy.time_source import CLOCK_TOPIC
+from rosgraph_msgs.msg import Clock
 
 from g2p_common.node_main import run_nodes
 
@@ -84,6 +90,35 @@ def parse_nodes(text: str) -> tuple[str, ...]:
     return tuple(n for n in STACK_NODES if n in names)
 
 
+def share_clock(nodes: Sequence[Node]) -> Subscription | None:
+    """Feed the clocks of every node on sim time from one /clock subscription.
+
+    Each node on sim time would otherwise take every tick's /clock message itself, and each
+    reader inside the process costs a delivery, a take and a callback per tick. The nodes keep
+    their own ``use_sim_time`` parameter and what it switches (whether their clock follows sim
+    time or the system's); only the source of the sim time value is shared. The subscription
+    lives on the last of these nodes (with rclpy's own QoS for /clock).
+
+    Returns:
+        the shared subscription, or None when fewer than two nodes are on sim time.
+    """
+    on_sim = [n for n in nodes if n.get_parameter("use_sim_time").value]
+    if len(on_sim) < 2:
+        return None
+    clocks = [n.get_clock() for n in on_sim]
+    for node in on_sim:
+        for sub in [s for s in node.subscriptions if s.topic_name == CLOCK_TOPIC]:
+            node.destroy_subscription(sub)
+
+    def on_clock(msg: Clock) -> None:
+        now = Time.from_msg(msg.clock)
+        for clock in clocks:
+            clock.set_ros_time_override(now)
+
+    return on_sim[-1].create_subscription(Clock, CLOCK_TOPIC, on_clock,
+                                          QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+
+
 def run_stack(nodes: tuple[str, ...], ros_args: list[str]) -> int:
     """Start ``nodes`` in this process on one SlicedEventsExecutor and spin until shutdown.
 
@@ -93,8 +128,10 @@ def run_stack(nodes: tuple[str, ...], ros_args: list[str]) -> int:
     from g2p_common.executor import SlicedEventsExecutor
 
     # Every node but the driver runs on sim time; the driver's own override wins over this.
+    # Their clocks take sim time from one /clock subscription (share_clock).
     return run_nodes([_FACTORIES[name] for name in nodes],
-                     [sys.argv[0], *ros_args, "--ros-args", "-p", "use_sim_time:=true"], SlicedEventsExecutor)
+                     [sys.argv[0], *ros_args, "--ros-args", "-p", "use_sim_time:=true"], SlicedEventsExecutor,
+                     prepare=share_clock)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -32,11 +32,13 @@ def run_nodes(
     factories: Sequence[Callable[[], Node]],
     args: list[str] | None = None,
     executor_factory: Callable[[], Executor] = SingleThreadedExecutor,
+    prepare: Callable[[Sequence[Node]], None] | None = None,
 ) -> int:
     """:func:`run_node` for several nodes in one process, on one executor, built in order.
 
     The nodes built before one that fails to start are closed and destroyed (in reverse order),
     as all of them are at shutdown; a node's ``close()`` is called first where it has one.
+    ``prepare``, if given, gets the built nodes before they spin.
 
     Returns:
         the process exit status.
@@ -51,6 +53,8 @@ def run_nodes(
         executor = executor_factory()
         for make_node in factories:
             started.append(make_node())
+        if prepare is not None:
+            prepare(started)
         for node in started:
             executor.add_node(node)
         executor.spin()

@@ -24,10 +24,10 @@ def finite_array(values: Sequence[float] | np.ndarray, n: int | None, what: str)
     Raises:
         BadArrayError: if the length differs from ``n`` or any value is NaN or infinite.
     """
-    arr = np.asarray(values, dtype=np.float64).reshape(-1).copy()
+    arr = np.array(values, dtype=np.float64).reshape(-1)
     if n is not None and arr.size != n:
         raise BadArrayError(f"{what}: expected {n} values, got {arr.size}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         bad = int(np.count_nonzero(~np.isfinite(arr)))
         raise BadArrayError(f"{what}: {bad} value(s) are NaN or infinite")
     return arr

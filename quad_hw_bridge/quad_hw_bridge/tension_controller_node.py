@@ -103,6 +103,7 @@ class TensionControllerNode(Node):
         self._tendon_names = list(TENDON_NAMES)
         self._tension_stamp_ns = -1
         self._pub = self.create_publisher(MotorCommand, "/quad/motor_command", CONTROL)
+        self._cmd_msg = MotorCommand()
         self.create_subscription(TendonState, "/quad/tendon_state", self._on_tendon_state, CONTROL)
         self.create_subscription(Activation, "/quad/activation", self._on_activation, CONTROL)
         self._watchdog_timer = self.create_timer(cfg.watchdog_timeout / 4.0, self._on_watchdog)
@@ -152,7 +153,7 @@ class TensionControllerNode(Node):
         if stamp_ns > self._tension_stamp_ns:
             self.core.counters.tensions_late += 1
         voltage = self.core.command(now_s, stamp_ns * 1e-9)
-        out = MotorCommand()
+        out = self._cmd_msg  # one message, refilled every tick (publish copies it out)
         out.header.stamp = msg.header.stamp
         out.header.frame_id = msg.header.frame_id
         out.voltage = voltage.tolist()

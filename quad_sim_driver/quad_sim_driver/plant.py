@@ -154,6 +154,7 @@ class QuadPlant(RobotBackend):
         self.model = mujoco.MjModel.from_xml_path(str(path))
         self.model.opt.timestep = cfg.physics_dt_s
         self.data = mujoco.MjData(self.model)
+        self._warnings = self.data.warning.number  # a view into self.data, read every step
         m = self.model
         self._joint_qadr = np.array([m.joint(n).qposadr[0] for n in JOINT_NAMES])
         self._joint_dof = np.array([m.joint(n).dofadr[0] for n in JOINT_NAMES])
@@ -424,7 +425,7 @@ class QuadPlant(RobotBackend):
         self._applied = v
 
     def _warning_count(self) -> int:
-        return int(self.data.warning.number.sum())
+        return int(self._warnings.sum())
 
     def _warning_text(self) -> str:
         names = [mujoco.mjtWarning(i).name for i, n in enumerate(self.data.warning.number) if n]

@@ -265,6 +265,8 @@ class SimDriverNode(Node):
     def _lockstep_poll(self) -> None:
         if self._paused:
             return
+        if self._started and time.monotonic() - self._published_wall < self._params.config.lockstep_timeout:
+            return  # the awaited command is not late yet (the graph is not asked: that costs)
         if self.count_publishers("/quad/motor_command") == 0 or (
             not self._started and self._pub_joints.get_subscription_count() == 0
         ):
