@@ -188,12 +188,13 @@ class TensionPI:
             winding = ((unsat > hi) & (error > 0)) | ((unsat < lo) & (error < 0))
             self.integral_v = np.where(winding, self.integral_v, trial)
             bound = hi - cfg.min_voltage_v
-            np.clip(self.integral_v, -bound, bound, out=self.integral_v)
+            # np.minimum/np.maximum give np.clip's values without its per-call overhead (every tick).
+            self.integral_v = np.minimum(np.maximum(self.integral_v, -bound), bound)
             command = base + proportional + self.integral_v
         if cfg.slew_rate_v_per_s > 0 and self.last_command_v is not None:
             max_step = cfg.slew_rate_v_per_s * dt
-            command = np.clip(command, self.last_command_v - max_step, self.last_command_v + max_step)
-        command = np.clip(command, lo, hi)
+            command = np.minimum(np.maximum(command, self.last_command_v - max_step), self.last_command_v + max_step)
+        command = np.minimum(np.maximum(command, lo), hi)
         self.last_command_v = command
         return command.copy()
 
@@ -288,7 +289,7 @@ class TensionController:
             self.counters.activations_rejected += 1
             self.counters.last_error = str(exc)
             return False
-        if np.any(a < 0.0) or np.any(a > 1.0):
+        if a.min() < 0.0 or a.max() > 1.0:
             self.counters.activations_clipped += 1
             np.clip(a, 0.0, 1.0, out=a)
         self.activation = a
