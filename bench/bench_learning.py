@@ -3,7 +3,9 @@
 Starts sim_driver (lockstep), trajectory_generator, tension_controller and learner as
 separate processes on a private ROS domain, calls /g2p/babble then /g2p/refine, and prints a
 table: RMSE of each trial (trial 1 runs the maps trained on babbling alone), training time of
-each retraining, and the run's wall time, robot time and their ratio. With ``--oracle`` it
+each retraining, and the run's wall time, robot time and their ratio, beside the speed of the
+plant's physics alone timed just before and after the run (the machine's own speed drifts,
+so that is the yardstick for the ratio). With ``--oracle`` it
 also runs, in-process and for scale only, the same trial driven open loop by MuJoCo's inverse
 dynamics (see g2p_learner.oracle), on the same plant settings.
 
@@ -160,6 +162,13 @@ def _oracle_rmse(args, plant_sets: dict, task_sets: dict) -> list[float]:
     return rig.oracle_trial(args.trial_duration).tolist()
 
 
+def _physics_alone() -> float:
+    """Real-time factor of the default plant alone in this process (30 s of robot time, 100 Hz)."""
+    from bench_sim import bench_plant  # bench/ is this script's folder, first on sys.path
+
+    return bench_plant(30.0, 100.0)[0]
+
+
 def _cpu_s(procs: list[subprocess.Popen]) -> float:
     """User + system CPU seconds used so far by the graph's processes (all their threads), from /proc."""
     total = 0
@@ -187,6 +196,9 @@ def main() -> int:
            "PYTHONUNBUFFERED": "1"}
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
     cfg = REPO / "config"
+    # The machine's own speed drifts by tens of per cent within minutes; the plant's physics alone,
+    # timed just before and after the run, is the yardstick to read the run's ratio against.
+    reference = [_physics_alone()]
     if args.layout == "stack":
         procs = [_start([PY, "-m", "g2p_learner.stack_node", "--ros-args",
                          *_stack_params(args, cfg, work)], work / "g2p_stack.log", env)]
@@ -248,6 +260,7 @@ def main() -> int:
         ex.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
+    reference.append(_physics_alone())
 
     rm = [float(np.degrees(x.rmse_mean)) for x in r.results]
     worst = [float(np.degrees(max(x.rmse))) for x in r.results]
@@ -279,8 +292,11 @@ def main() -> int:
           f"{training:.1f} s of wall, so about {1e3 * max(cpu - training, 0.0) / (sim_s * 100.0):.3f} ms per tick "
           f"besides it (an underestimate when the machine is loaded: waiting counts in the training's wall "
           f"time); load at the end {os.getloadavg()[0]:.2f}")
+    print(f"machine: the physics alone (QuadPlant loop, as bench/bench_sim.py) ran at {reference[0]:.1f}x real time "
+          f"before the run and {reference[1]:.1f}x after; the run's robot/wall is "
+          f"{100.0 * sim_s / wall / np.mean(reference):.0f} % of their mean")
     out = {"rmse_deg": rm, "worst_deg": worst, "train_s": train, "wall_s": wall, "sim_s": sim_s, "task_s": task_s,
-           "cpu_s": cpu, "recoveries": [int(x.recoveries) for x in r.results],
+           "cpu_s": cpu, "recoveries": [int(x.recoveries) for x in r.results], "physics_alone_rtf": reference,
            "babble": b.message, "args": vars(args)}
     if args.oracle:
         plant_sets = {k: _value(v) for k, _, v in (s.partition(":=") for s in args.plant)}
