@@ -163,10 +163,11 @@ def _oracle_rmse(args, plant_sets: dict, task_sets: dict) -> list[float]:
 
 
 def _physics_alone() -> float:
-    """Real-time factor of the default plant alone in this process (30 s of robot time, 100 Hz)."""
+    """Real-time factor of the default plant alone in this process: the median of three runs of
+    20 s of robot time at 100 Hz (one run can catch a moment when another job has the CPU)."""
     from bench_sim import bench_plant  # bench/ is this script's folder, first on sys.path
 
-    return bench_plant(30.0, 100.0)[0]
+    return float(np.median([bench_plant(20.0, 100.0)[0] for _ in range(3)]))
 
 
 def _cpu_s(procs: list[subprocess.Popen]) -> float:
