@@ -212,6 +212,20 @@ def test_lockstep_waits_for_a_commander_then_times_out_and_watchdog_zeroes(procs
              "timeouts and a watchdog trip counted")
 
 
+def test_lockstep_stops_when_its_commander_goes_and_goes_on_when_one_comes(procs, harness_factory):
+    h = harness_factory(policy=lambda stamp_ns: [2.0] * 12)
+    start_driver(procs, lockstep_timeout=0.05, diagnostics_period=0.2)
+    wait_for(lambda: h.count() > 50, 60, "lockstep ticks answered by the commander")
+    h.tn.node.destroy_publisher(h.pub)
+    h.pub = None
+    time.sleep(1.0)  # the driver learns that the publisher is gone; a tick or two may time out first
+    n = h.count()
+    time.sleep(1.0)  # 20 lockstep timeouts' worth of wall time
+    assert h.count() == n, "lockstep advanced while nobody publishes motor commands"
+    h.add_command_publisher()
+    wait_for(lambda: h.count() > n + 50, 60, "ticks again with a new commander")
+
+
 def test_bad_and_stale_commands_rejected_last_good_held(procs, harness_factory):
     def policy(stamp_ns: int):
         if stamp_ns < 100_000_000:
