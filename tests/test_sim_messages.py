@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from g2p_common.arrays import clip
 from g2p_common.messages import joint_state_msg, motor_command_msg, parse_motor_command, tendon_state_msg
 from g2p_common.names import JOINT_NAMES, TENDON_NAMES
 from g2p_common.robot import RobotState
@@ -59,3 +60,11 @@ def test_finite_array_checks_every_value_and_returns_a_copy():
     with pytest.raises(BadArrayError, match="expected 3 values, got 2"):
         finite_array([1.0, 2.0], 3, "x")
     assert finite_array([], None, "x").size == 0
+
+
+def test_clip_gives_np_clip_values():
+    rng = np.random.default_rng(0)
+    x = np.r_[rng.normal(0.0, 2.0, 200), math.nan, math.inf, -math.inf]
+    lo, hi = rng.uniform(-1.0, 0.0, x.size), rng.uniform(0.0, 1.0, x.size)
+    np.testing.assert_array_equal(clip(x, lo, hi), np.clip(x, lo, hi))  # NaN where np.clip gives NaN
+    np.testing.assert_array_equal(clip(x, -0.5, 0.5), np.clip(x, -0.5, 0.5))

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from g2p_common.arrays import clip
 from g2p_learner.dataset import N_INPUTS, N_LEGS, N_OUTPUTS
 
 HIDDEN_ACTIVATIONS = ("tanh", "sigmoid", "relu")
@@ -448,9 +449,8 @@ class InverseMaps:
         Inputs are first clipped to their babbling range if ``config.clip_inputs``.
         """
         p, m = self._np, self._members
-        # np.minimum(np.maximum(...)): np.clip's values without its per-call overhead (every tick).
         if self.config.clip_inputs:
-            x = np.minimum(np.maximum(x, p["lo"]), p["hi"])
+            x = clip(x, p["lo"], p["hi"])
         xs = (x - p["mean"]) * p["inv_std"]
         if m > 1:
             xs = np.tile(xs, (m, 1))
@@ -460,7 +460,7 @@ class InverseMaps:
             out = _np_act("sigmoid", out)
         if m > 1:
             out = out.reshape(m, N_LEGS, N_OUTPUTS).mean(axis=0)
-        return np.minimum(np.maximum(out, 0.0), 1.0)
+        return clip(out, 0.0, 1.0)
 
     # ------------------------------------------------------------------ persistence
     def state(self) -> dict:

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from g2p_common.arrays import clip
 from g2p_common.kinematics import CausalDifferentiator
 from g2p_common.names import LEGS, N_JOINTS, N_TENDONS, leg_joint_indices, leg_tendon_indices
 from g2p_learner.dataset import N_INPUTS, N_LEGS, Segment
@@ -249,7 +250,7 @@ class TrialController:
         if t_s >= self._blend_end_s:
             return q, qd, qdd
         # Each joint blends from its own start (0, or the end of a recovery of its leg).
-        s = np.minimum(np.maximum((t_s - self._blend_t0) / T, 0.0), 1.0)  # np.clip's values, cheaper
+        s = clip((t_s - self._blend_t0) / T, 0.0, 1.0)
         # b(s) = 1 - (10 s^3 - 15 s^4 + 6 s^5): 1 -> 0 with zero slope and curvature at both ends.
         b = 1.0 - _smoothstep(s)
         rise, curve = _smoothstep_rates(s, T)
@@ -278,13 +279,12 @@ class TrialController:
             e = qd_now[0] - q_meas
             ev = qd_now[1] - v_meas
             lim = self.fb.integral_limit
-            # np.minimum(np.maximum(...)) is np.clip's result at a third of its cost per call (ticks).
-            self._integral = np.minimum(np.maximum(self._integral + e * self.dt_s, -lim), lim)
+            self._integral = clip(self._integral + e * self.dt_s, -lim, lim)
             if self.fb.measured_position:
                 # The measured pose, but never farther than measured_band from the reference: a leg
                 # far off its path (against a stop) is not asked about poses the maps never saw.
                 band = self.fb.measured_band
-                q_in = ahead[0] + np.minimum(np.maximum(q_meas - ref_now[0], -band), band)
+                q_in = ahead[0] + clip(q_meas - ref_now[0], -band, band)
             q_in = q_in + self.fb.kq * e + self.fb.kq_i * self._integral
             v_in += self.fb.kp_vel * e
             a_fb = self._gain * (self.fb.kv * ev + self.fb.kp * e + self.fb.ki * self._integral)
@@ -292,7 +292,7 @@ class TrialController:
             if self.feedforward is not None:
                 # Faded in with each joint's start blend (and again after a recovery of its leg).
                 T = self.fb.start_blend_s
-                s = np.minimum(np.maximum((t_s - self._blend_t0) / T, 0.0), 1.0) if T > 0 else np.ones(N_JOINTS)
+                s = clip((t_s - self._blend_t0) / T, 0.0, 1.0) if T > 0 else np.ones(N_JOINTS)
                 a_in += _smoothstep(s) * self.feedforward.at(t_s)
                 if t_s < self.duration_s:
                     free = np.isnan(self._recover_t0)[_LEG_OF_JOINT] & (np.abs(e) < self.fb.stuck_error)

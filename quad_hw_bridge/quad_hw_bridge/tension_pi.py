@@ -46,6 +46,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from g2p_common.arrays import clip
 from g2p_common.names import N_TENDONS
 from g2p_common.validate import BadArrayError, finite_array
 
@@ -188,13 +189,12 @@ class TensionPI:
             winding = ((unsat > hi) & (error > 0)) | ((unsat < lo) & (error < 0))
             self.integral_v = np.where(winding, self.integral_v, trial)
             bound = hi - cfg.min_voltage_v
-            # np.minimum/np.maximum give np.clip's values without its per-call overhead (every tick).
-            self.integral_v = np.minimum(np.maximum(self.integral_v, -bound), bound)
+            self.integral_v = clip(self.integral_v, -bound, bound)
             command = base + proportional + self.integral_v
         if cfg.slew_rate_v_per_s > 0 and self.last_command_v is not None:
             max_step = cfg.slew_rate_v_per_s * dt
-            command = np.minimum(np.maximum(command, self.last_command_v - max_step), self.last_command_v + max_step)
-        command = np.minimum(np.maximum(command, lo), hi)
+            command = clip(command, self.last_command_v - max_step, self.last_command_v + max_step)
+        command = clip(command, lo, hi)
         self.last_command_v = command
         return command.copy()
 

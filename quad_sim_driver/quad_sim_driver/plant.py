@@ -428,7 +428,7 @@ class QuadPlant(RobotBackend):
         return int(self._warnings.sum())
 
     def _warning_text(self) -> str:
-        names = [mujoco.mjtWarning(i).name for i, n in enumerate(self.data.warning.number) if n]
+        names = [mujoco.mjtWarning(i).name for i, n in enumerate(self._warnings) if n]
         return "MuJoCo warnings: " + ", ".join(names) if names else "non-finite state"
 
 

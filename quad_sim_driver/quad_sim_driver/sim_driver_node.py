@@ -276,15 +276,15 @@ class SimDriverNode(Node):
         if not self._started:
             self._publish(self.plant.read())
             return
-        if time.monotonic() - self._published_wall >= self._params.config.lockstep_timeout:
-            self._counts["lockstep_timeouts"] += 1
-            self.get_logger().warning(
-                f"no motor command for t={self._await_ns / NS_PER_S:.3f} s within "
-                f"{self._params.config.lockstep_timeout:g} s: holding the last command "
-                f"({self._counts['lockstep_timeouts']} timeouts so far)",
-                throttle_duration_sec=2.0,
-            )
-            self._advance()
+        # Started, and the awaited command is late (checked above): hold the last one and go on.
+        self._counts["lockstep_timeouts"] += 1
+        self.get_logger().warning(
+            f"no motor command for t={self._await_ns / NS_PER_S:.3f} s within "
+            f"{self._params.config.lockstep_timeout:g} s: holding the last command "
+            f"({self._counts['lockstep_timeouts']} timeouts so far)",
+            throttle_duration_sec=2.0,
+        )
+        self._advance()
 
     def _realtime_tick(self) -> None:
         if self._paused:
