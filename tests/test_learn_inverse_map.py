@@ -185,6 +185,48 @@ def test_predict_one_tick_matches_batch_and_torch():
     np.testing.assert_allclose(one, np.clip(ref, 0, 1), atol=1e-5)
 
 
+def test_batch_prediction_clips_inputs_to_the_babbling_range_when_asked():
+    X, Y = _synthetic(500)
+    maps = InverseMaps(SMALL, seed=3)
+    maps.fit_scaler(X)
+    maps.fit(X, Y, epochs=2)
+    far = X[:, :3] * 5.0  # well beyond the babbling range in every input
+    clipped = np.clip(far, maps.x_lo[:, None], maps.x_hi[:, None])
+    np.testing.assert_allclose(maps.predict_batch(far, clip=False, clip_inputs=True),
+                               maps.predict_batch(clipped, clip=False), rtol=0, atol=1e-13)
+    assert not np.allclose(maps.predict_batch(far, clip=False), maps.predict_batch(clipped, clip=False))
+    np.testing.assert_allclose(maps.predict_batch(far, clip_inputs=True)[:, 1], maps.predict(far[:, 1]), atol=1e-12)
+
+
+@pytest.mark.parametrize("hidden_activation, output_activation, ensemble",
+                         [("tanh", "linear", 1), ("tanh", "linear", 3), ("relu", "sigmoid", 2),
+                          ("sigmoid", "linear", 1)])
+def test_slopes_are_the_derivatives_of_the_answer(hidden_activation, output_activation, ensemble):
+    X, Y = _synthetic(500)
+    cfg = MapConfig(hidden=16, hidden_activation=hidden_activation, output_activation=output_activation,
+                    ensemble=ensemble)
+    maps = InverseMaps(cfg, seed=3)
+    maps.fit_scaler(X)
+    maps.fit(X, Y, epochs=2)
+    x = X[:, 11]
+    raw, slopes = maps.predict_slopes(x)
+    np.testing.assert_allclose(raw, maps.predict_batch(x[:, None], clip=False)[:, 0], atol=1e-12)
+    assert slopes.shape == (4, 3, 6)
+    for i in range(6):
+        h = 1e-5 * maps.x_std[:, i]
+        up, down = x.copy(), x.copy()
+        up[:, i] += h
+        down[:, i] -= h
+        fd = (maps.predict_batch(up[:, None], clip=False)[:, 0] - maps.predict_batch(down[:, None], clip=False)[:, 0])
+        np.testing.assert_allclose(slopes[:, :, i], fd / (2 * h[:, None]), rtol=1e-4, atol=1e-7)
+    # Beyond the babbling range the answer is the one at the clipped input, slopes included.
+    far = x * 50.0
+    raw_far, slopes_far = maps.predict_slopes(far)
+    raw_in, slopes_in = maps.predict_slopes(np.clip(far, maps.x_lo, maps.x_hi))
+    np.testing.assert_allclose(raw_far, raw_in, atol=1e-12)
+    np.testing.assert_allclose(slopes_far, slopes_in, atol=1e-12)
+
+
 def test_batch_prediction_in_blocks_matches_sample_by_sample():
     # predict_batch (and so the fit's final loss) runs in blocks of _BLOCK samples; a batch over
     # several blocks, the last one partial, must give what each sample gives alone.

@@ -187,3 +187,109 @@ def test_no_recovery_without_feedback_or_when_switched_off():
         np.testing.assert_array_equal(act, 0.5)
     with pytest.raises(ValueError, match="stuck_error"):
         FeedbackConfig(stuck_error=0.0).validate()
+
+
+class _TurningMaps(InverseMaps):
+    """Maps whose first output grows with the hip's acceleration input up to ``peak`` and then falls
+    back (as a fitted map can beyond its data); the other outputs stay at 0.1."""
+
+    def __init__(self, peak):
+        super().__init__(MapConfig(hidden=2))
+        self.peak = peak
+
+    def _answer(self, a):
+        u = np.where(a <= self.peak, a, 2 * self.peak - a) / 100.0
+        return np.stack([u, np.full_like(u, 0.1), np.full_like(u, 0.1)], axis=-1)
+
+    def predict(self, x):
+        return np.clip(self._answer(x[:, 4]), 0.0, 1.0)
+
+    def predict_batch(self, X, clip=True, clip_inputs=False):
+        out = self._answer(X[..., 4])
+        return np.clip(out, 0.0, 1.0) if clip else out
+
+
+def _level(t):
+    return np.full(8, 0.1), np.zeros(8), np.zeros(8)
+
+
+def _answer_to_error(maps, **kw):
+    """Activations of one tick 0.1 rad below the reference, with kp 1000: a demand of 100 rad/s^2."""
+    fb = FeedbackConfig(kp=1000.0, kv=0.0, ki=0.0, start_blend_s=0.0, recover=False, cocontract=False, **kw)
+    ctl = TrialController(maps, _level, fb, dt_s=0.01, lead_s=0.0)
+    act, _ = ctl.step(1.0, np.zeros(8))
+    return act.reshape(4, 3), ctl
+
+
+def test_an_answer_that_turns_back_is_held_at_its_peak():
+    act, ctl = _answer_to_error(_TurningMaps(peak=50.0))  # the defaults: 8 steps, from 30 rad/s^2
+    np.testing.assert_allclose(act[:, 0], 0.5)  # the peak, at half the demand (the whole one gives 0)
+    np.testing.assert_allclose(act[:, 1:], 0.1)
+    assert ctl.held == 4
+    off, ctl = _answer_to_error(_TurningMaps(peak=50.0), monotone_steps=0)
+    np.testing.assert_allclose(off[:, 0], 0.0, atol=1e-12)
+    assert ctl.held == 0
+    # Below monotone_above the maps answer the whole demand at once.
+    below, ctl = _answer_to_error(_TurningMaps(peak=50.0), monotone_above=150.0)
+    np.testing.assert_allclose(below[:, 0], 0.0, atol=1e-12)
+    assert ctl.held == 0
+
+
+def test_an_answer_that_keeps_growing_is_the_maps_own():
+    maps = _TurningMaps(peak=1000.0)
+    act, ctl = _answer_to_error(maps)
+    np.testing.assert_array_equal(act, maps.predict(np.full((4, 6), 100.0)))
+    assert ctl.held == 0
+
+
+def test_bad_monotone_settings_refused():
+    for bad in (-1, 1.5, 65):
+        with pytest.raises(ValueError, match="monotone_steps"):
+            FeedbackConfig(monotone_steps=bad).validate()
+    with pytest.raises(ValueError, match="monotone_above"):
+        FeedbackConfig(monotone_above=float("nan")).validate()
+
+
+_A = 500.0 * np.array([[-1.0, 1.0, -1.0], [1.0, 0.0, -1.0]])  # tendon tensions -> joint accelerations (hip, knee)
+
+
+class _LinearMaps(InverseMaps):
+    """Maps that answer a demanded acceleration with the least-norm tensions of a tendon matrix
+    whose co-contraction direction is (1, 2, 1), around a resting answer of 0.05, 0.1, 0.05."""
+
+    def __init__(self):
+        super().__init__(MapConfig(hidden=2))
+        self.J = np.linalg.pinv(_A)
+
+    def predict_batch(self, X, clip=True, clip_inputs=False):
+        out = np.array([0.05, 0.1, 0.05]) + X[..., 4:6] @ self.J.T
+        return np.clip(out, 0.0, 1.0) if clip else out
+
+    def predict(self, x):
+        return self.predict_batch(x[:, None])[:, 0]
+
+    def predict_slopes(self, x):
+        slopes = np.zeros((4, 3, 6))
+        slopes[:, :, 4:6] = self.J
+        return self.predict_batch(x[:, None], clip=False)[:, 0], slopes
+
+
+def test_a_negative_tension_is_lifted_by_co_contraction_keeping_the_torques():
+    maps = _LinearMaps()
+    fb = FeedbackConfig(kp=1000.0, kv=0.0, ki=0.0, start_blend_s=0.0, recover=False)  # cocontract by default
+    ctl = TrialController(maps, _level, fb, dt_s=0.01, lead_s=0.0)
+    act, _ = ctl.step(1.0, np.zeros(8))  # 0.1 rad below: a demand of 100 rad/s^2 at hip and knee
+    act = act.reshape(4, 3)
+    raw = np.array([0.05, 0.1, 0.05]) + maps.J @ [100.0, 100.0]
+    assert raw.min() < 0  # the maps alone ask for a negative tension ...
+    assert act.min() >= 0 and np.isclose(act.min(), 0.0, atol=1e-9)  # ... lifted just to zero
+    for leg in range(4):
+        np.testing.assert_allclose(_A @ act[leg], _A @ raw, rtol=1e-6)  # the same joint torques
+        np.testing.assert_allclose(np.cross(act[leg] - raw, [1.0, 2.0, 1.0]), 0.0, atol=1e-6)
+    assert ctl.lifted == 4
+    plain = TrialController(_LinearMaps(), _level, FeedbackConfig(kp=1000.0, kv=0.0, ki=0.0, start_blend_s=0.0,
+                                                                    recover=False, cocontract=False),
+                            dt_s=0.01, lead_s=0.0)
+    act, _ = plain.step(1.0, np.zeros(8))
+    np.testing.assert_allclose(act.reshape(4, 3)[0], np.clip(raw, 0.0, 1.0))
+    assert plain.lifted == 0

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from g2p_common import arrays
 from g2p_common.arrays import clip
 from g2p_learner.dataset import N_INPUTS, N_LEGS, N_OUTPUTS
 
@@ -420,8 +421,11 @@ class InverseMaps:
         self._np["lo"] = self.x_lo - self.config.clip_margin * span
         self._np["hi"] = self.x_hi + self.config.clip_margin * span
 
-    def predict_batch(self, X: np.ndarray, clip: bool = True) -> np.ndarray:
+    def predict_batch(self, X: np.ndarray, clip: bool = True, clip_inputs: bool = False) -> np.ndarray:
         """Activations for many inputs: X (4, n, 6) -> (4, n, 3), clipped to 0..1 if ``clip``.
+
+        With ``clip_inputs`` (and ``config.clip_inputs``) the inputs are first clipped to their
+        babbling range, as :meth:`predict` does.
 
         Evaluated in blocks of ``_BLOCK`` samples, so that the hidden layer's values stay in the
         cache instead of filling (and first page-faulting) a (4, n, hidden) array: 5-10x faster
@@ -431,6 +435,8 @@ class InverseMaps:
         """
         p, m = self._np, self._members
         X = np.asarray(X, dtype=np.float64)
+        if clip_inputs and self.config.clip_inputs:
+            X = arrays.clip(X, p["lo"][:, None, :], p["hi"][:, None, :])  # (the argument clip hides the function)
         out = np.empty((*X.shape[:2], N_OUTPUTS))
         for a in range(0, X.shape[1], _BLOCK):
             xs = (X[:, a:a + _BLOCK] - p["mean"][:, None, :]) * p["inv_std"][:, None, :]
@@ -442,6 +448,43 @@ class InverseMaps:
                 o = _np_act("sigmoid", o)
             out[:, a:a + _BLOCK] = o.reshape(m, N_LEGS, *o.shape[1:]).mean(axis=0) if m > 1 else o
         return np.clip(out, 0.0, 1.0) if clip else out
+
+    def predict_slopes(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The maps' answer for one tick before its clip to 0..1, and its slopes.
+
+        Args:
+            x: (4, 6) per-leg inputs, clipped to their babbling range as :meth:`predict` does.
+
+        Returns:
+            (answer (4, 3), slopes (4, 3, 6)): d answer / d input of the networks at the
+            (clipped) input, in the inputs' own units; for an ensemble, of the mean.
+        """
+        p, m = self._np, self._members
+        if self.config.clip_inputs:
+            x = clip(x, p["lo"], p["hi"])
+        xs = (x - p["mean"]) * p["inv_std"]
+        inv_std = p["inv_std"]
+        if m > 1:
+            xs, inv_std = np.tile(xs, (m, 1)), np.tile(inv_std, (m, 1))
+        z = np.einsum("li,lih->lh", xs, p["w1"]) + p["b1"][:, 0]
+        name = self.config.hidden_activation
+        hid = _np_act(name, z)
+        rate = 1.0 - hid * hid if name == "tanh" else hid * (1.0 - hid) if name == "sigmoid" else (z > 0.0) * 1.0
+        out = np.einsum("lh,lho->lo", hid, p["w2"]) + p["b2"][:, 0]
+        slopes = np.matmul(p["w1"] * rate[:, None, :], p["w2"]).transpose(0, 2, 1) * inv_std[:, None, :]
+        if self.config.output_activation == "sigmoid":
+            out = _np_act("sigmoid", out)
+            slopes *= (out * (1.0 - out))[:, :, None]
+        if m > 1:
+            out = out.reshape(m, N_LEGS, N_OUTPUTS).mean(axis=0)
+            slopes = slopes.reshape(m, N_LEGS, N_OUTPUTS, N_INPUTS).mean(axis=0)
+        return out, slopes
+
+    def input_range(self) -> tuple[np.ndarray, np.ndarray]:
+        """(low, high) of the inputs (4, 6) each: where :meth:`predict` clips them (+-inf without ``clip_inputs``)."""
+        if not self.config.clip_inputs:
+            return np.full((N_LEGS, N_INPUTS), -np.inf), np.full((N_LEGS, N_INPUTS), np.inf)
+        return self._np["lo"].copy(), self._np["hi"].copy()
 
     def predict(self, x: np.ndarray) -> np.ndarray:
         """Activations for one tick: x (4, 6) per-leg kinematics -> (4, 3), clipped to 0..1.

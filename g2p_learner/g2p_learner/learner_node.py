@@ -327,6 +327,8 @@ class LearnerNode(Node):
                 f"data {out.dataset_size}, training {out.train_seconds:.2f} s "
                 f"({threads or self.session.config.train_threads} thread(s)), loss {out.train_loss:.5f}"
                 + (f", stuck-leg recoveries {out.recoveries} ({out.recovery_s:.1f} s)" if out.recoveries else "")
+                + (f", answers held where they stopped growing {out.held}" if out.held else "")
+                + (f", negative tensions lifted by co-contraction {out.lifted}" if out.lifted else "")
                 + (f", plant condition {out.context}" if self.session.config.contexts else ""))
         response.success = True
         response.message = (f"{n} trial(s); RMSE of the last {np.degrees(response.rmse_mean[-1]):.3f} deg; "

@@ -116,7 +116,7 @@ class InProcessRig:
             self.log(f"trial {k + 1}/{trials} (#{o.trial}): rmse {np.degrees(o.rmse_mean):.3f} deg "
                      f"(max joint {np.degrees(max(o.rmse)):.3f}), data {o.dataset_size}, "
                      f"loss {o.train_loss:.5f}, training {o.train_seconds:.2f} s, "
-                     f"recoveries {o.recoveries} ({o.recovery_s:.1f} s)")
+                     f"recoveries {o.recoveries} ({o.recovery_s:.1f} s), held {o.held}, lifted {o.lifted}")
             out.append(o)
         self.session.release_hold()
         return out

@@ -86,6 +86,23 @@ class FeedbackConfig:
         stuck_error: see ``recover`` (rad).
         stuck_time_s: see ``recover`` (s).
         recover_max_s: longest babbling of one recovery (s).
+        monotone_steps: with feedback, a leg whose feedback asks for more than ``monotone_above``
+            has its maps evaluated at this many steps from the demand without feedback to the
+            whole demand, and takes the answer that lies farthest in the direction of the first
+            step. Where the data thin out, a fitted map's answer can turn back as the demand grows
+            (asked for a harder extension, it pulls less on the extensor), and the feedback then
+            drives the leg away from its reference into a stop; the answer is held where it stops
+            growing. 0 or 1 = off.
+        monotone_above: the size of the feedback's acceleration demand at either joint of a leg
+            (rad/s^2) from which ``monotone_steps`` looks; below it the maps answer at once.
+        cocontract: when a leg's answer asks for a negative tension (which the tendons cannot
+            give; clipped to zero, the leg loses the torque that tension was to remove), add the
+            tensions that the maps themselves say change no acceleration, just enough to bring
+            every tension to zero or above. That direction is orthogonal to the maps' slopes
+            along the two acceleration inputs at the point asked (the slopes of a map learned
+            from uniform babbling approximate the tendon matrix's pseudo-inverse, whose null
+            space is co-contraction); it is used only where all three of its components have
+            the same sign, as a co-contraction's do. Applies with and without feedback.
     """
 
     enabled: bool = True
@@ -106,6 +123,9 @@ class FeedbackConfig:
     stuck_error: float = 0.3
     stuck_time_s: float = 0.5
     recover_max_s: float = 2.0
+    monotone_steps: int = 8
+    monotone_above: float = 30.0
+    cocontract: bool = True
 
     def validate(self) -> None:
         for name in ("kq", "kq_i", "kp", "kv", "kp_vel", "ki", "integral_limit", "knee_gain", "measured_band"):
@@ -116,6 +136,10 @@ class FeedbackConfig:
             raise ValueError(f"end_blend_s must be >= 0, got {self.end_blend_s}")
         if not (np.isfinite(self.start_blend_s) and self.start_blend_s >= 0):
             raise ValueError(f"start_blend_s must be >= 0, got {self.start_blend_s}")
+        if not (isinstance(self.monotone_steps, (int, np.integer)) and 0 <= self.monotone_steps <= 64):
+            raise ValueError(f"monotone_steps must be an integer in [0, 64], got {self.monotone_steps!r}")
+        if not (np.isfinite(self.monotone_above) and self.monotone_above >= 0):
+            raise ValueError(f"monotone_above must be finite and >= 0, got {self.monotone_above}")
         for name in ("stuck_error", "stuck_time_s", "recover_max_s"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
@@ -214,6 +238,10 @@ class TrialController:
         self.recoveries = 0
         self.recovery_s = 0.0  # robot time legs spent babbling in recoveries, summed over legs
         self.leg_recoveries = np.zeros(N_LEGS, dtype=np.int64)  # recoveries per leg
+        self.lifted = 0
+        self.held = 0  # leg-ticks whose answer monotone_steps held short of the whole demand
+        if feedback.monotone_steps > 1:
+            self._path = np.linspace(0.0, 1.0, feedback.monotone_steps + 1)[None, :, None]
         # Task memory (g2p_learner.task_memory): a feedforward on the acceleration input by phase,
         # and the trace of the feedback term it learns from.
         self.feedforward = feedforward if feedback.enabled else None
@@ -302,9 +330,57 @@ class TrialController:
         x = map_inputs(q_in, v_in, a_in)
         assert x.shape == (N_LEGS, N_INPUTS)
         per_leg = self.maps.predict(x)
+        if self.fb.enabled and self.fb.monotone_steps > 1:
+            x = self._hold_growing(x, a_fb, per_leg)
+        if self.fb.cocontract and (per_leg <= 0.0).any():
+            self._cocontract(x, per_leg)
         if self._can_recover:
             self._recover(t_s, q_meas, qd_now[0] - q_meas, per_leg, task_now[0])
         return activations_from_legs(per_leg), task_now
+
+    def _hold_growing(self, x: np.ndarray, a_fb: np.ndarray, per_leg: np.ndarray) -> np.ndarray:
+        """Hold each leg's answer where it stops growing along its feedback demand (in place on ``per_leg``).
+
+        See ``FeedbackConfig.monotone_steps``. ``x`` are the maps' inputs with the demand ``a_fb``
+        (8 joint accelerations) included; the path runs from ``x`` without it to ``x``. Returns
+        the inputs each leg's answer was taken at.
+        """
+        demand = a_fb[_JOINT_IDX]  # (4, 2)
+        big = np.abs(demand).max(axis=1) > self.fb.monotone_above
+        if not big.any():
+            return x
+        d = np.zeros_like(x)
+        d[:, 4:] = demand
+        path = (x - d)[:, None, :] + self._path * d[:, None, :]  # (4, steps + 1, 6)
+        u = self.maps.predict_batch(path, clip=False, clip_inputs=True)
+        first = u[:, 1] - u[:, 0]
+        along = np.einsum("lko,lo->lk", u - u[:, :1], first)
+        last = along.shape[1] - 1
+        best = last - np.argmax(along[:, ::-1], axis=1)  # the farthest point of the largest value
+        held = np.nonzero(big & (best < last))[0]
+        if not held.size:
+            return x
+        x = x.copy()
+        for leg in held:
+            per_leg[leg] = clip(u[leg, best[leg]], 0.0, 1.0)
+            x[leg] = path[leg, best[leg]]
+            self.held += 1
+        return x
+
+    def _cocontract(self, x: np.ndarray, per_leg: np.ndarray) -> None:
+        """Lift answers that ask for a negative tension along the maps' own co-contraction (in place).
+
+        See ``FeedbackConfig.cocontract``. ``x`` are the inputs each leg's answer was taken at.
+        """
+        raw, slopes = self.maps.predict_slopes(x)
+        # The tensions that change no acceleration: orthogonal to both acceleration slopes.
+        null = np.cross(slopes[:, :, 4], slopes[:, :, 5])  # (4, 3)
+        null *= np.sign(null.sum(axis=1, keepdims=True))
+        for leg in np.nonzero((raw < 0.0).any(axis=1) & (null > 0.0).all(axis=1))[0]:
+            r, n = raw[leg], null[leg]
+            neg = r < 0.0
+            per_leg[leg] = clip(r + np.max(-r[neg] / n[neg]) * n, 0.0, 1.0)
+            self.lifted += 1
 
     def _recover(self, t_s: float, q_meas: np.ndarray, e: np.ndarray, per_leg: np.ndarray,
                  q_task: np.ndarray) -> None:

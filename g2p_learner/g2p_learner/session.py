@@ -212,6 +212,14 @@ class LearnerConfig:
                                                      "dynamic": True})
     recover_max: float = field(default=2.0, metadata={"doc": "longest babbling of one recovery (s)",
                                                       "dynamic": True})
+    monotone_steps: int = field(default=8, metadata={
+        "doc": "with feedback: steps along a large feedback demand at which the maps are evaluated; the answer "
+               "is held where it stops growing (0 = off)", "dynamic": True})
+    monotone_above: float = field(default=30.0, metadata={
+        "doc": "feedback demand (rad/s^2, either joint of a leg) from which monotone_steps looks", "dynamic": True})
+    cocontract: bool = field(default=True, metadata={
+        "doc": "an answer with a negative tension is lifted along the maps' own co-contraction direction (the "
+               "tensions orthogonal to their acceleration slopes) until none is negative", "dynamic": True})
     clip_inputs: bool = field(default=True, metadata={"doc": "clip map inputs to their babbling range"})
     clip_margin: float = field(default=0.0, metadata={"doc": "widen the clipping range by this fraction of its span"})
     clip_quantile: float = field(default=0.01, metadata={
@@ -238,7 +246,8 @@ class LearnerConfig:
         return FeedbackConfig(self.feedback, self.kq, self.kq_i, self.measured_position, self.measured_band,
                               self.kp, self.kv, self.kp_vel, self.ki, self.integral_limit, self.velocity_cutoff_hz,
                               self.start_blend, self.knee_gain, self.end_blend, self.recover, self.stuck_error,
-                              self.stuck_time, self.recover_max)
+                              self.stuck_time, self.recover_max, self.monotone_steps, self.monotone_above,
+                              self.cocontract)
 
     def memory_config(self) -> MemoryConfig:
         return MemoryConfig(self.task_memory_gain, self.task_memory_lead, self.task_memory_smooth,
@@ -320,6 +329,8 @@ class TrialOutcome:
     recoveries: int = 0
     recovery_s: float = 0.0
     context: int = 0
+    held: int = 0  # leg-ticks whose answer was held where it stopped growing (monotone_steps)
+    lifted: int = 0  # leg-ticks whose negative tensions were lifted by co-contraction (cocontract)
 
 
 @dataclass
@@ -817,7 +828,8 @@ class LearnerSession:
         out = TrialOutcome(number, phase.kind, float(log.t_s[0]), float(log.t_s[-1]), [float(v) for v in rmse],
                            float(np.mean(rmse)), len(self.dataset), loss, secs, phase.feedback, len(log),
                            ctl.recoveries if ctl is not None else 0, ctl.recovery_s if ctl is not None else 0.0,
-                           self.contexts.current)
+                           self.contexts.current, ctl.held if ctl is not None else 0,
+                           ctl.lifted if ctl is not None else 0)
         self.outcomes.append(out)
         return out
 
