@@ -449,6 +449,22 @@ class InverseMaps:
             out[:, a:a + _BLOCK] = o.reshape(m, N_LEGS, *o.shape[1:]).mean(axis=0) if m > 1 else o
         return np.clip(out, 0.0, 1.0) if clip else out
 
+    def _one_tick(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Hidden layer and answer (before its clip to 0..1) of every network for one tick's
+        inputs x (4, 6), first clipped to their babbling range if ``config.clip_inputs``.
+        Rows are member-major: (members x 4, hidden) and (members x 4, 3)."""
+        p, m = self._np, self._members
+        if self.config.clip_inputs:
+            x = clip(x, p["lo"], p["hi"])
+        xs = (x - p["mean"]) * p["inv_std"]
+        if m > 1:
+            xs = np.tile(xs, (m, 1))
+        hid = _np_act(self.config.hidden_activation, np.einsum("li,lih->lh", xs, p["w1"]) + p["b1"][:, 0])
+        out = np.einsum("lh,lho->lo", hid, p["w2"]) + p["b2"][:, 0]
+        if self.config.output_activation == "sigmoid":
+            out = _np_act("sigmoid", out)
+        return hid, out
+
     def predict_slopes(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The maps' answer for one tick before its clip to 0..1, and its slopes.
 
@@ -460,49 +476,26 @@ class InverseMaps:
             (clipped) input, in the inputs' own units; for an ensemble, of the mean.
         """
         p, m = self._np, self._members
-        if self.config.clip_inputs:
-            x = clip(x, p["lo"], p["hi"])
-        xs = (x - p["mean"]) * p["inv_std"]
-        inv_std = p["inv_std"]
-        if m > 1:
-            xs, inv_std = np.tile(xs, (m, 1)), np.tile(inv_std, (m, 1))
-        z = np.einsum("li,lih->lh", xs, p["w1"]) + p["b1"][:, 0]
+        hid, out = self._one_tick(x)
         name = self.config.hidden_activation
-        hid = _np_act(name, z)
-        rate = 1.0 - hid * hid if name == "tanh" else hid * (1.0 - hid) if name == "sigmoid" else (z > 0.0) * 1.0
-        out = np.einsum("lh,lho->lo", hid, p["w2"]) + p["b2"][:, 0]
+        rate = 1.0 - hid * hid if name == "tanh" else hid * (1.0 - hid) if name == "sigmoid" else (hid > 0.0) * 1.0
+        inv_std = np.tile(p["inv_std"], (m, 1)) if m > 1 else p["inv_std"]
         slopes = np.matmul(p["w1"] * rate[:, None, :], p["w2"]).transpose(0, 2, 1) * inv_std[:, None, :]
         if self.config.output_activation == "sigmoid":
-            out = _np_act("sigmoid", out)
             slopes *= (out * (1.0 - out))[:, :, None]
         if m > 1:
             out = out.reshape(m, N_LEGS, N_OUTPUTS).mean(axis=0)
             slopes = slopes.reshape(m, N_LEGS, N_OUTPUTS, N_INPUTS).mean(axis=0)
         return out, slopes
 
-    def input_range(self) -> tuple[np.ndarray, np.ndarray]:
-        """(low, high) of the inputs (4, 6) each: where :meth:`predict` clips them (+-inf without ``clip_inputs``)."""
-        if not self.config.clip_inputs:
-            return np.full((N_LEGS, N_INPUTS), -np.inf), np.full((N_LEGS, N_INPUTS), np.inf)
-        return self._np["lo"].copy(), self._np["hi"].copy()
-
     def predict(self, x: np.ndarray) -> np.ndarray:
         """Activations for one tick: x (4, 6) per-leg kinematics -> (4, 3), clipped to 0..1.
 
         Inputs are first clipped to their babbling range if ``config.clip_inputs``.
         """
-        p, m = self._np, self._members
-        if self.config.clip_inputs:
-            x = clip(x, p["lo"], p["hi"])
-        xs = (x - p["mean"]) * p["inv_std"]
-        if m > 1:
-            xs = np.tile(xs, (m, 1))
-        hid = _np_act(self.config.hidden_activation, np.einsum("li,lih->lh", xs, p["w1"]) + p["b1"][:, 0])
-        out = np.einsum("lh,lho->lo", hid, p["w2"]) + p["b2"][:, 0]
-        if self.config.output_activation == "sigmoid":
-            out = _np_act("sigmoid", out)
-        if m > 1:
-            out = out.reshape(m, N_LEGS, N_OUTPUTS).mean(axis=0)
+        _, out = self._one_tick(x)
+        if self._members > 1:
+            out = out.reshape(self._members, N_LEGS, N_OUTPUTS).mean(axis=0)
         return clip(out, 0.0, 1.0)
 
     # ------------------------------------------------------------------ persistence

@@ -238,7 +238,7 @@ class TrialController:
         self.recoveries = 0
         self.recovery_s = 0.0  # robot time legs spent babbling in recoveries, summed over legs
         self.leg_recoveries = np.zeros(N_LEGS, dtype=np.int64)  # recoveries per leg
-        self.lifted = 0
+        self.lifted = 0  # leg-ticks whose negative tensions cocontract lifted
         self.held = 0  # leg-ticks whose answer monotone_steps held short of the whole demand
         if feedback.monotone_steps > 1:
             self._path = np.linspace(0.0, 1.0, feedback.monotone_steps + 1)[None, :, None]
