@@ -80,7 +80,7 @@ learner:
     recover_max: 2.0  # longest babbling of one recovery (s) (run time)
     monotone_steps: 8  # with feedback: steps along a large feedback demand at which the maps are evaluated; the answer is held where it stops growing (0 = off) (run time)
     monotone_above: 30.0  # feedback demand (rad/s^2, either joint of a leg) from which monotone_steps looks (run time)
-    cocontract: true  # an answer with a negative tension is lifted along the maps' own co-contraction direction (the tensions orthogonal to their acceleration slopes) until none is negative (run time)
+    cocontract: true  # an answer with a negative tension is replaced by the non-negative one whose joint accelerations, in the maps' own view (their acceleration slopes), come closest (run time)
     clip_inputs: true  # clip map inputs to their babbling range
     clip_margin: 0.0  # widen the clipping range by this fraction of its span
     clip_quantile: 0.01  # the clipping range spans these quantiles of the babbling inputs (0 = min..max)

@@ -3,7 +3,14 @@ import numpy as np
 import pytest
 
 from g2p_learner.inverse_map import InverseMaps, MapConfig
-from g2p_learner.refinement import FeedbackConfig, TrialController, TrialLog, map_inputs, rmse_last_half
+from g2p_learner.refinement import (
+    FeedbackConfig,
+    TrialController,
+    TrialLog,
+    map_inputs,
+    nearest_nonnegative,
+    rmse_last_half,
+)
 
 
 def test_rmse_counts_only_the_last_half():
@@ -284,8 +291,11 @@ def test_a_negative_tension_is_lifted_by_co_contraction_keeping_the_torques():
     assert raw.min() < 0  # the maps alone ask for a negative tension ...
     assert act.min() >= 0 and np.isclose(act.min(), 0.0, atol=1e-9)  # ... lifted just to zero
     for leg in range(4):
-        np.testing.assert_allclose(_A @ act[leg], _A @ raw, rtol=1e-6)  # the same joint torques
-        np.testing.assert_allclose(np.cross(act[leg] - raw, [1.0, 2.0, 1.0]), 0.0, atol=1e-6)
+        # The same joint accelerations, up to the ridge's small pull toward the raw answer, ...
+        np.testing.assert_allclose(_A @ act[leg], _A @ raw, rtol=2e-3)
+        # ... by a change along the co-contraction direction.
+        change = act[leg] - raw
+        np.testing.assert_allclose(change / np.linalg.norm(change), np.array([1.0, 2.0, 1.0]) / np.sqrt(6.0), atol=1e-3)
     assert ctl.lifted == 4
     plain = TrialController(_LinearMaps(), _level, FeedbackConfig(kp=1000.0, kv=0.0, ki=0.0, start_blend_s=0.0,
                                                                     recover=False, cocontract=False),
@@ -293,3 +303,59 @@ def test_a_negative_tension_is_lifted_by_co_contraction_keeping_the_torques():
     act, _ = plain.step(1.0, np.zeros(8))
     np.testing.assert_allclose(act.reshape(4, 3)[0], np.clip(raw, 0.0, 1.0))
     assert plain.lifted == 0
+
+
+def _kkt_violation(a, answer, slopes, ridge=1e-4):
+    """How far ``a`` is from the optimum of nearest_nonnegative's problem (0 at the optimum)."""
+    f = np.linalg.pinv(slopes)
+    h = f.T @ f + ridge * float((f * f).sum()) * np.eye(3)
+    grad = 2.0 * h @ (a - answer)
+    scale = np.abs(grad).max() + np.abs(h).max() * 1e-6
+    free = a > 1e-12
+    # Free tensions: no downhill step; tensions at zero: the downhill step would make them negative.
+    return max(np.abs(grad[free]).max(initial=0.0), (-grad[~free]).max(initial=0.0)) / scale
+
+
+def test_nearest_nonnegative_is_the_constrained_optimum():
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        slopes = rng.normal(size=(3, 2)) * 0.01
+        answer = rng.normal(size=3) * 0.1
+        a = nearest_nonnegative(answer, slopes)
+        assert a.shape == (3,) and (a >= 0.0).all()
+        if (answer >= 0.0).all():
+            np.testing.assert_allclose(a, answer, atol=1e-12)  # nothing to change
+            continue
+        assert _kkt_violation(a, answer, slopes) < 1e-6
+        # No non-negative point nearby does better.
+        f = np.linalg.pinv(slopes)
+        w = 1e-4 * float((f * f).sum())
+
+        others = np.clip(a + rng.normal(size=(500, 3)) * 0.02, 0.0, None)
+        d_best, d_others = a - answer, others - answer
+        best_cost = np.sum((f @ d_best) ** 2) + w * np.sum(d_best * d_best)
+        other_costs = np.sum((d_others @ f.T) ** 2, axis=1) + w * np.sum(d_others * d_others, axis=1)
+        assert best_cost <= other_costs.min() + 1e-12
+
+
+def test_nearest_nonnegative_keeps_more_of_the_torques_than_clipping_where_co_contraction_is_mixed():
+    # A leg whose tendons' no-acceleration direction is (1, -1, 2): no lift along it clears two
+    # negative tensions at once, so stop 28's lift left such answers to the clip.
+    a_mat = 400.0 * np.array([[1.0, 1.0, 0.0], [0.0, 2.0, 1.0]])
+    assert np.allclose(a_mat @ [1.0, -1.0, 2.0], 0.0)
+    slopes = np.linalg.pinv(a_mat)
+    answer = np.array([-0.04, 0.12, -0.03])
+    best = nearest_nonnegative(answer, slopes)
+    assert (best >= 0.0).all()
+    want = a_mat @ answer
+    assert np.linalg.norm(a_mat @ best - want) < 0.5 * np.linalg.norm(a_mat @ np.clip(answer, 0.0, None) - want)
+
+
+def test_the_controller_replaces_negative_answers_with_the_nearest_nonnegative():
+    maps = _LinearMaps()
+    ctl = TrialController(maps, _level, FeedbackConfig(kp=1000.0, kv=0.0, ki=0.0, start_blend_s=0.0, recover=False),
+                          dt_s=0.01, lead_s=0.0)
+    act, _ = ctl.step(1.0, np.zeros(8))
+    raw = np.array([0.05, 0.1, 0.05]) + maps.J @ [100.0, 100.0]
+    want = nearest_nonnegative(raw, maps.J)
+    np.testing.assert_allclose(act.reshape(4, 3), np.tile(want, (4, 1)), atol=1e-12)

@@ -26,6 +26,7 @@ but not scored.
 """
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -96,13 +97,17 @@ class FeedbackConfig:
         monotone_above: the size of the feedback's acceleration demand at either joint of a leg
             (rad/s^2) from which ``monotone_steps`` looks; below it the maps answer at once.
         cocontract: when a leg's answer asks for a negative tension (which the tendons cannot
-            give; clipped to zero, the leg loses the torque that tension was to remove), add the
-            tensions that the maps themselves say change no acceleration, just enough to bring
-            every tension to zero or above. That direction is orthogonal to the maps' slopes
-            along the two acceleration inputs at the point asked (the slopes of a map learned
-            from uniform babbling approximate the tendon matrix's pseudo-inverse, whose null
-            space is co-contraction); it is used only where all three of its components have
-            the same sign, as a co-contraction's do. Applies with and without feedback.
+            give; clipped to zero, the leg loses the torque that tension was to remove), replace
+            it by the non-negative answer whose joint accelerations, as the maps themselves see
+            them, come closest to the answer's own. The maps' view is the pseudo-inverse of
+            their slopes along the two acceleration inputs at the point asked (a map learned from
+            uniform babbling has slopes close to the tendon matrix's pseudo-inverse). Where the
+            maps' co-contraction direction (the tensions they say change no acceleration) has
+            three components of one sign, this is a lift along it, just far enough that no
+            tension is negative; elsewhere it trades a little of one joint's acceleration for
+            the other's instead of dropping the negative tension's torque. A small ridge
+            (``nearest_nonnegative``'s ``ridge``) makes the answer unique. Applies with and
+            without feedback.
     """
 
     enabled: bool = True
@@ -238,7 +243,7 @@ class TrialController:
         self.recoveries = 0
         self.recovery_s = 0.0  # robot time legs spent babbling in recoveries, summed over legs
         self.leg_recoveries = np.zeros(N_LEGS, dtype=np.int64)  # recoveries per leg
-        self.lifted = 0  # leg-ticks whose negative tensions cocontract lifted
+        self.lifted = 0  # leg-ticks whose negative tensions cocontract replaced (nearest_nonnegative)
         self.held = 0  # leg-ticks whose answer monotone_steps held short of the whole demand
         if feedback.monotone_steps > 1:
             self._path = np.linspace(0.0, 1.0, feedback.monotone_steps + 1)[None, :, None]
@@ -368,18 +373,13 @@ class TrialController:
         return x
 
     def _cocontract(self, x: np.ndarray, per_leg: np.ndarray) -> None:
-        """Lift answers that ask for a negative tension along the maps' own co-contraction (in place).
+        """Replace answers that ask for a negative tension by the maps' nearest non-negative one (in place).
 
         See ``FeedbackConfig.cocontract``. ``x`` are the inputs each leg's answer was taken at.
         """
         raw, slopes = self.maps.predict_slopes(x)
-        # The tensions that change no acceleration: orthogonal to both acceleration slopes.
-        null = np.cross(slopes[:, :, 4], slopes[:, :, 5])  # (4, 3)
-        null *= np.sign(null.sum(axis=1, keepdims=True))
-        for leg in np.nonzero((raw < 0.0).any(axis=1) & (null > 0.0).all(axis=1))[0]:
-            r, n = raw[leg], null[leg]
-            neg = r < 0.0
-            per_leg[leg] = clip(r + np.max(-r[neg] / n[neg]) * n, 0.0, 1.0)
+        for leg in np.nonzero((raw < 0.0).any(axis=1))[0]:
+            per_leg[leg] = clip(nearest_nonnegative(raw[leg], slopes[leg][:, 4:6]), 0.0, 1.0)
             self.lifted += 1
 
     def _recover(self, t_s: float, q_meas: np.ndarray, e: np.ndarray, per_leg: np.ndarray,
@@ -414,6 +414,64 @@ class TrialController:
             if babble is None:
                 babble = self._babble.activation(max(t_s, 0.0))
             per_leg[leg] = babble[_TENDON_IDX[leg]]
+
+
+# The sets of tensions left free when the others are held at zero (at least one held).
+_FREE_SETS = [free for n in (0, 1, 2) for free in itertools.combinations(range(3), n)]
+
+
+def nearest_nonnegative(answer: np.ndarray, slopes: np.ndarray, ridge: float = 1e-4) -> np.ndarray:
+    """The non-negative tensions closest to ``answer`` in the joint accelerations they give.
+
+    Args:
+        answer: (3,) one leg's tensions; returned as they are if none is below zero.
+        slopes: (3, 2) d tension / d acceleration of the leg's maps at the point asked; their
+            pseudo-inverse F is the maps' view of how tensions move the two joints.
+        ridge: weight of the change in tensions themselves, relative to F's size (||F||^2), so
+            that among equally good answers the one nearest ``answer`` is taken.
+
+    Returns:
+        (3,) tensions >= 0 minimising d' H d with d = a - answer and H = F'F + ridge ||F||^2 I.
+        With three unknowns the optimum is found by trying each set of tensions held at zero
+        and solving for the others in closed form; a set whose free tensions come out negative
+        is not feasible. Plain floats: this runs on the control tick.
+    """
+    if (answer >= 0.0).all():
+        return answer.copy()
+    (s00, s01), (s10, s11), (s20, s21) = slopes.tolist()
+    g00 = s00 * s00 + s10 * s10 + s20 * s20
+    g01 = s00 * s01 + s10 * s11 + s20 * s21
+    g11 = s01 * s01 + s11 * s11 + s21 * s21
+    det = g00 * g11 - g01 * g01
+    if not det > 1e-300:  # the two slopes in line (or zero): no view of the accelerations
+        return np.maximum(answer, 0.0)
+    # F = (S'S)^-1 S', row by row, and H = F'F.
+    f0 = [(g11 * u - g01 * v) / det for u, v in ((s00, s01), (s10, s11), (s20, s21))]
+    f1 = [(g00 * v - g01 * u) / det for u, v in ((s00, s01), (s10, s11), (s20, s21))]
+    h = [[f0[i] * f0[j] + f1[i] * f1[j] for j in range(3)] for i in range(3)]
+    w = ridge * (h[0][0] + h[1][1] + h[2][2])
+    for i in range(3):
+        h[i][i] += w
+    r = answer.tolist()
+    best, best_cost = [0.0, 0.0, 0.0], None
+    for free in _FREE_SETS:
+        d = [-v for v in r]  # held at zero: the change is minus the answer
+        if len(free) == 1:
+            (i,) = free
+            d[i] = -sum(h[i][j] * d[j] for j in range(3) if j != i) / h[i][i]
+        elif len(free) == 2:
+            i, k = free
+            (j,) = [m for m in range(3) if m not in free]
+            bi, bk = -h[i][j] * d[j], -h[k][j] * d[j]
+            dd = h[i][i] * h[k][k] - h[i][k] * h[k][i]
+            d[i] = (h[k][k] * bi - h[i][k] * bk) / dd
+            d[k] = (h[i][i] * bk - h[k][i] * bi) / dd
+        if any(r[m] + d[m] < 0.0 for m in free):
+            continue
+        cost = sum(d[i] * h[i][j] * d[j] for i in range(3) for j in range(3))
+        if best_cost is None or cost < best_cost:
+            best, best_cost = [max(r[m] + d[m], 0.0) if m in free else 0.0 for m in range(3)], cost
+    return np.array(best)
 
 
 class TrialLog:

@@ -218,8 +218,8 @@ class LearnerConfig:
     monotone_above: float = field(default=30.0, metadata={
         "doc": "feedback demand (rad/s^2, either joint of a leg) from which monotone_steps looks", "dynamic": True})
     cocontract: bool = field(default=True, metadata={
-        "doc": "an answer with a negative tension is lifted along the maps' own co-contraction direction (the "
-               "tensions orthogonal to their acceleration slopes) until none is negative", "dynamic": True})
+        "doc": "an answer with a negative tension is replaced by the non-negative one whose joint accelerations, "
+               "in the maps' own view (their acceleration slopes), come closest", "dynamic": True})
     clip_inputs: bool = field(default=True, metadata={"doc": "clip map inputs to their babbling range"})
     clip_margin: float = field(default=0.0, metadata={"doc": "widen the clipping range by this fraction of its span"})
     clip_quantile: float = field(default=0.01, metadata={
@@ -330,7 +330,7 @@ class TrialOutcome:
     recovery_s: float = 0.0
     context: int = 0
     held: int = 0  # leg-ticks whose answer was held where it stopped growing (monotone_steps)
-    lifted: int = 0  # leg-ticks whose negative tensions were lifted by co-contraction (cocontract)
+    lifted: int = 0  # leg-ticks whose negative tensions were replaced by the nearest non-negative answer (cocontract)
 
 
 @dataclass
