@@ -359,3 +359,11 @@ def test_the_controller_replaces_negative_answers_with_the_nearest_nonnegative()
     raw = np.array([0.05, 0.1, 0.05]) + maps.J @ [100.0, 100.0]
     want = nearest_nonnegative(raw, maps.J)
     np.testing.assert_allclose(act.reshape(4, 3), np.tile(want, (4, 1)), atol=1e-12)
+
+
+def test_nearest_nonnegative_without_a_view_of_the_accelerations_clips():
+    answer = np.array([-0.1, 0.2, 0.05])
+    np.testing.assert_array_equal(nearest_nonnegative(answer, np.zeros((3, 2))), [0.0, 0.2, 0.05])
+    in_line = np.array([[1.0, 2.0], [0.5, 1.0], [-1.0, -2.0]]) * 0.01  # both slopes along one direction
+    np.testing.assert_array_equal(nearest_nonnegative(answer, in_line), [0.0, 0.2, 0.05])
+    np.testing.assert_array_equal(nearest_nonnegative(answer, np.full((3, 2), np.nan)), [0.0, 0.2, 0.05])

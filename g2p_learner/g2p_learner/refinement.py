@@ -443,7 +443,7 @@ def nearest_nonnegative(answer: np.ndarray, slopes: np.ndarray, ridge: float = 1
     g01 = s00 * s01 + s10 * s11 + s20 * s21
     g11 = s01 * s01 + s11 * s11 + s21 * s21
     det = g00 * g11 - g01 * g01
-    if not det > 1e-300:  # the two slopes in line (or zero): no view of the accelerations
+    if not det > 1e-12 * g00 * g11 or not det > 0.0:  # the slopes in line (or zero): no view of the accelerations
         return np.maximum(answer, 0.0)
     # F = (S'S)^-1 S', row by row, and H = F'F.
     f0 = [(g11 * u - g01 * v) / det for u, v in ((s00, s01), (s10, s11), (s20, s21))]
