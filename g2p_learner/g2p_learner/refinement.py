@@ -443,7 +443,7 @@ def nearest_nonnegative(answer: np.ndarray, slopes: np.ndarray, ridge: float = 1
     g01 = s00 * s01 + s10 * s11 + s20 * s21
     g11 = s01 * s01 + s11 * s11 + s21 * s21
     det = g00 * g11 - g01 * g01
-    if not det > 1e-12 * g00 * g11 or not det > 0.0:  # the slopes in line (or zero): no view of the accelerations
+    if not det > 1e-12 * g00 * g11:  # the slopes in line, zero or NaN: no view of the accelerations
         return np.maximum(answer, 0.0)
     # F = (S'S)^-1 S', row by row, and H = F'F.
     f0 = [(g11 * u - g01 * v) / det for u, v in ((s00, s01), (s10, s11), (s20, s21))]
@@ -470,7 +470,7 @@ def nearest_nonnegative(answer: np.ndarray, slopes: np.ndarray, ridge: float = 1
             continue
         cost = sum(d[i] * h[i][j] * d[j] for i in range(3) for j in range(3))
         if best_cost is None or cost < best_cost:
-            best, best_cost = [max(r[m] + d[m], 0.0) if m in free else 0.0 for m in range(3)], cost
+            best, best_cost = [r[m] + d[m] if m in free else 0.0 for m in range(3)], cost
     return np.array(best)
 
 
