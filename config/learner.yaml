@@ -81,6 +81,7 @@ learner:
     monotone_steps: 8  # with feedback: steps along a large feedback demand at which the maps are evaluated; the answer is held where it stops growing (0 = off) (run time)
     monotone_above: 30.0  # feedback demand (rad/s^2, either joint of a leg) from which monotone_steps looks (run time)
     cocontract: true  # an answer with a negative tension is replaced by the non-negative one whose joint accelerations, in the maps' own view (their acceleration slopes), come closest (run time)
+    cocontract_ridge: 0.0001  # cocontract: weight of the change in tensions against the change in accelerations (relative); larger stays nearer the maps' answer, very large is the clip (run time)
     clip_inputs: true  # clip map inputs to their babbling range
     clip_margin: 0.0  # widen the clipping range by this fraction of its span
     clip_quantile: 0.01  # the clipping range spans these quantiles of the babbling inputs (0 = min..max)

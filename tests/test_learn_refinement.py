@@ -367,3 +367,46 @@ def test_nearest_nonnegative_without_a_view_of_the_accelerations_clips():
     in_line = np.array([[1.0, 2.0], [0.5, 1.0], [-1.0, -2.0]]) * 0.01  # both slopes along one direction
     np.testing.assert_array_equal(nearest_nonnegative(answer, in_line), [0.0, 0.2, 0.05])
     np.testing.assert_array_equal(nearest_nonnegative(answer, np.full((3, 2), np.nan)), [0.0, 0.2, 0.05])
+
+
+def test_a_larger_cocontract_ridge_stays_nearer_the_maps_answer_and_ends_at_the_clip():
+    rng = np.random.default_rng(11)
+    ridges = (1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0)
+    cases = 0
+    while cases < 100:
+        slopes = rng.normal(size=(3, 2)) * 0.01
+        answer = rng.normal(size=3) * 0.1
+        if (answer >= 0.0).all():
+            continue
+        cases += 1
+        f = np.linalg.pinv(slopes)
+        near, miss = [], []
+        for ridge in ridges:
+            a = nearest_nonnegative(answer, slopes, ridge)
+            assert (a >= 0.0).all() and _kkt_violation(a, answer, slopes, ridge) < 1e-6
+            near.append(np.linalg.norm(a - answer))
+            miss.append(np.linalg.norm(f @ (a - answer)))
+        # Along the ridge, the change in tensions never grows and the acceleration miss never shrinks.
+        near, miss = np.array(near), np.array(miss)
+        assert np.all(np.diff(near) <= 1e-9 * near[:-1] + 1e-12), near
+        assert np.all(np.diff(miss) >= -1e-9 * miss[1:] - 1e-12), miss
+        # A huge ridge weighs only the change in tensions: the nearest non-negative point, the clip.
+        np.testing.assert_allclose(nearest_nonnegative(answer, slopes, 1e9), np.maximum(answer, 0.0), atol=1e-6)
+
+
+def test_the_controller_uses_its_cocontract_ridge():
+    raw = np.array([0.05, 0.1, 0.05]) + np.linalg.pinv(_A) @ [100.0, 100.0]
+    for ridge in (1e-4, 0.3):
+        fb = FeedbackConfig(kp=1000.0, kv=0.0, ki=0.0, start_blend_s=0.0, recover=False, cocontract_ridge=ridge)
+        maps = _LinearMaps()
+        act, _ = TrialController(maps, _level, fb, dt_s=0.01, lead_s=0.0).step(1.0, np.zeros(8))
+        np.testing.assert_allclose(act.reshape(4, 3), np.tile(nearest_nonnegative(raw, maps.J, ridge), (4, 1)),
+                                   atol=1e-12)
+    # The two ridges give different answers here, so the check above tells them apart.
+    assert np.abs(nearest_nonnegative(raw, maps.J, 1e-4) - nearest_nonnegative(raw, maps.J, 0.3)).max() > 1e-3
+
+
+def test_bad_cocontract_ridge_refused():
+    for bad in (0.0, -1e-4, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="cocontract_ridge"):
+            FeedbackConfig(cocontract_ridge=bad).validate()

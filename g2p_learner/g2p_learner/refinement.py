@@ -106,8 +106,11 @@ class FeedbackConfig:
             three components of one sign, this is a lift along it, just far enough that no
             tension is negative; elsewhere it trades a little of one joint's acceleration for
             the other's instead of dropping the negative tension's torque. A small ridge
-            (``nearest_nonnegative``'s ``ridge``) makes the answer unique. Applies with and
-            without feedback.
+            (``cocontract_ridge``) makes the answer unique. Applies with and without feedback.
+        cocontract_ridge: ``nearest_nonnegative``'s ``ridge``: the weight of the change in the
+            tensions themselves against the change in accelerations (relative to the view's
+            size). Larger values keep the answer nearer the maps' own, and very large ones give
+            the clip; small ones follow the maps' view of the accelerations more closely.
     """
 
     enabled: bool = True
@@ -131,6 +134,7 @@ class FeedbackConfig:
     monotone_steps: int = 8
     monotone_above: float = 30.0
     cocontract: bool = True
+    cocontract_ridge: float = 1e-4
 
     def validate(self) -> None:
         for name in ("kq", "kq_i", "kp", "kv", "kp_vel", "ki", "integral_limit", "knee_gain", "measured_band"):
@@ -145,6 +149,8 @@ class FeedbackConfig:
             raise ValueError(f"monotone_steps must be an integer in [0, 64], got {self.monotone_steps!r}")
         if not (np.isfinite(self.monotone_above) and self.monotone_above >= 0):
             raise ValueError(f"monotone_above must be finite and >= 0, got {self.monotone_above}")
+        if not (np.isfinite(self.cocontract_ridge) and self.cocontract_ridge > 0):
+            raise ValueError(f"cocontract_ridge must be finite and > 0, got {self.cocontract_ridge}")
         for name in ("stuck_error", "stuck_time_s", "recover_max_s"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
@@ -379,7 +385,7 @@ class TrialController:
         """
         raw, slopes = self.maps.predict_slopes(x)
         for leg in np.nonzero((raw < 0.0).any(axis=1))[0]:
-            per_leg[leg] = clip(nearest_nonnegative(raw[leg], slopes[leg][:, 4:6]), 0.0, 1.0)
+            per_leg[leg] = clip(nearest_nonnegative(raw[leg], slopes[leg][:, 4:6], self.fb.cocontract_ridge), 0.0, 1.0)
             self.lifted += 1
 
     def _recover(self, t_s: float, q_meas: np.ndarray, e: np.ndarray, per_leg: np.ndarray,

@@ -220,6 +220,9 @@ class LearnerConfig:
     cocontract: bool = field(default=True, metadata={
         "doc": "an answer with a negative tension is replaced by the non-negative one whose joint accelerations, "
                "in the maps' own view (their acceleration slopes), come closest", "dynamic": True})
+    cocontract_ridge: float = field(default=1e-4, metadata={
+        "doc": "cocontract: weight of the change in tensions against the change in accelerations (relative); "
+               "larger stays nearer the maps' answer, very large is the clip", "dynamic": True})
     clip_inputs: bool = field(default=True, metadata={"doc": "clip map inputs to their babbling range"})
     clip_margin: float = field(default=0.0, metadata={"doc": "widen the clipping range by this fraction of its span"})
     clip_quantile: float = field(default=0.01, metadata={
@@ -247,7 +250,7 @@ class LearnerConfig:
                               self.kp, self.kv, self.kp_vel, self.ki, self.integral_limit, self.velocity_cutoff_hz,
                               self.start_blend, self.knee_gain, self.end_blend, self.recover, self.stuck_error,
                               self.stuck_time, self.recover_max, self.monotone_steps, self.monotone_above,
-                              self.cocontract)
+                              self.cocontract, self.cocontract_ridge)
 
     def memory_config(self) -> MemoryConfig:
         return MemoryConfig(self.task_memory_gain, self.task_memory_lead, self.task_memory_smooth,
