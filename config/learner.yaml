@@ -41,7 +41,7 @@ learner:
     task_memory_leak: 0.0  # task memory: share of the feedforward forgotten at each update (0 = none) (run time)
     task_memory_smooth: 0.05  # task memory: Gaussian smoothing over the phase (s) (run time)
     hidden: 32  # hidden neurons per network of a leg map
-    ensemble: 3  # networks per leg map, each from its own initial weights and batch order; the map is their mean
+    ensemble: 5  # networks per leg map, each from its own initial weights and batch order; the map is their mean
     hidden_activation: "tanh"  # tanh, sigmoid or relu
     output_activation: "linear"  # linear (clipped) or sigmoid
     learning_rate: 0.003  # Adam step size

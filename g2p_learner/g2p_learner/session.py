@@ -141,7 +141,7 @@ class LearnerConfig:
         "doc": "task memory: Gaussian smoothing over the phase (s)", "dynamic": True})
     # maps
     hidden: int = field(default=32, metadata={"doc": "hidden neurons per network of a leg map"})
-    ensemble: int = field(default=3, metadata={
+    ensemble: int = field(default=5, metadata={
         "doc": "networks per leg map, each from its own initial weights and batch order; the map is their mean"})
     hidden_activation: str = field(default="tanh", metadata={"doc": "tanh, sigmoid or relu"})
     output_activation: str = field(default="linear", metadata={"doc": "linear (clipped) or sigmoid"})
