@@ -21,6 +21,7 @@ def test_committed_parameter_file_matches_the_defaults():
     ({"min_steps_babble": -1}, "min_steps_babble"), ({"babble_weight": 0.0}, "babble_weight"),
     ({"stuck_error": 0.0}, "stuck_error"), ({"recover_max": float("nan")}, "recover_max"),
     ({"train_threads_paused": 0}, "train_threads_paused"), ({"train_threads_paused": 65}, "train_threads_paused"),
+    ({"cocontract_ridge": 0.0}, "cocontract_ridge"), ({"cocontract_ridge": float("inf")}, "cocontract_ridge"),
 ])
 def test_bad_settings_refused(changes, match):
     import dataclasses
