@@ -69,6 +69,9 @@ def test_short_babble_and_two_refinements_over_the_graph(procs, tmp_path):
     learner = _start_graph(procs, tmp_path, seed=3)
     with TestNode("learn_probe") as tn:
         watch = _Watch(tn)
+        # The graph ticks idle from the start; begin once the probe hears the learner's answers too
+        # (its subscriptions may match the driver's and the learner's publishers seconds apart).
+        wait_for(lambda: watch.activations and watch.joint_stamps, 60, "the probe hearing joint states and activations")
         babble = tn.call(Babble, "/g2p/babble", Babble.Request(duration=60.0, seed=3), timeout_s=600)
         assert babble.success, babble.message
         assert babble.samples > 3000 and babble.train_loss > 0
@@ -92,7 +95,9 @@ def test_short_babble_and_two_refinements_over_the_graph(procs, tmp_path):
     trained = [line for line in procs.output(learner).splitlines() if "trial " in line and "training " in line]
     assert len(trained) == 2 and all("(2 thread(s))" in line for line in trained), trained
 
-    # One activation per tick, stamped with the tick; modes as the phases went.
+    # One activation per tick, stamped with the tick, from the first one the probe heard; modes as
+    # the phases went.
+    stamps = [s for s in stamps if s >= min(acts)]
     answered = [s for s in stamps if s in acts]
     assert len(answered) > 0.95 * len(stamps) > 5000
     modes = {acts[s].mode for s in answered}
