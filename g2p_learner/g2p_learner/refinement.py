@@ -41,6 +41,8 @@ _JOINT_IDX = np.array([leg_joint_indices(leg) for leg in LEGS])  # (4, 2)
 _TENDON_IDX = np.array([leg_tendon_indices(leg) for leg in LEGS])  # (4, 3)
 _LEG_OF_JOINT = np.empty(N_JOINTS, dtype=np.int64)
 _LEG_OF_JOINT[_JOINT_IDX.ravel()] = np.repeat(np.arange(len(LEGS)), _JOINT_IDX.shape[1])
+# nearest_nonnegative's ridge unless told otherwise: FeedbackConfig.cocontract_ridge's default.
+COCONTRACT_RIDGE = 1e-4
 
 
 def _smoothstep(s):
@@ -134,7 +136,7 @@ class FeedbackConfig:
     monotone_steps: int = 8
     monotone_above: float = 30.0
     cocontract: bool = True
-    cocontract_ridge: float = 1e-4
+    cocontract_ridge: float = COCONTRACT_RIDGE
 
     def validate(self) -> None:
         for name in ("kq", "kq_i", "kp", "kv", "kp_vel", "ki", "integral_limit", "knee_gain", "measured_band"):
@@ -149,9 +151,7 @@ class FeedbackConfig:
             raise ValueError(f"monotone_steps must be an integer in [0, 64], got {self.monotone_steps!r}")
         if not (np.isfinite(self.monotone_above) and self.monotone_above >= 0):
             raise ValueError(f"monotone_above must be finite and >= 0, got {self.monotone_above}")
-        if not (np.isfinite(self.cocontract_ridge) and self.cocontract_ridge > 0):
-            raise ValueError(f"cocontract_ridge must be finite and > 0, got {self.cocontract_ridge}")
-        for name in ("stuck_error", "stuck_time_s", "recover_max_s"):
+        for name in ("cocontract_ridge", "stuck_error", "stuck_time_s", "recover_max_s"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"feedback {name} must be finite and > 0, got {v}")
@@ -426,7 +426,7 @@ class TrialController:
 _FREE_SETS = [free for n in (0, 1, 2) for free in itertools.combinations(range(3), n)]
 
 
-def nearest_nonnegative(answer: np.ndarray, slopes: np.ndarray, ridge: float = 1e-4) -> np.ndarray:
+def nearest_nonnegative(answer: np.ndarray, slopes: np.ndarray, ridge: float = COCONTRACT_RIDGE) -> np.ndarray:
     """The non-negative tensions closest to ``answer`` in the joint accelerations they give.
 
     Args:
