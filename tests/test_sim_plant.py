@@ -188,6 +188,33 @@ def test_same_seed_same_trajectory_different_seed_differs():
     assert not np.array_equal(a, c)
 
 
+def test_reseed_noise_changes_only_the_noise_stream():
+    """A deep copy runs the same to the bit; reseeding one copy changes its readings, not its physics."""
+    import copy
+
+    plant = QuadPlant(PlantConfig(seed=3, tension_noise_n=0.05))
+    _run(plant, np.full(12, 3.0), 0.2)
+
+    def readings(p: QuadPlant) -> tuple[np.ndarray, np.ndarray]:
+        tensions = []
+        for _ in range(20):
+            p.write(np.full(12, 3.0))  # the same voltages: the physics cannot see the noise
+            p.step(0.01)
+            tensions.append(p.read().tension)
+        return np.array(tensions), p.true_state()[0]
+
+    a, b, c = plant, copy.deepcopy(plant), copy.deepcopy(plant)
+    c.reseed_noise(99)
+    (ta, qa), (tb, qb), (tc, qc) = readings(a), readings(b), readings(c)
+    assert np.array_equal(ta, tb) and np.array_equal(qa, qb)
+    assert not np.array_equal(ta, tc)
+    assert np.array_equal(qa, qc)
+    d = copy.deepcopy(c)
+    d.reseed_noise(99)
+    c.reseed_noise(99)
+    assert np.array_equal(readings(c)[0], readings(d)[0])
+
+
 def test_run_time_change_keeps_the_state():
     plant = QuadPlant(PlantConfig(seed=4))
     _run(plant, np.full(12, 3.0), 0.3)

@@ -359,6 +359,14 @@ class QuadPlant(RobotBackend):
         self._last_read = None
         d.warning.number[:] = 0
 
+    def reseed_noise(self, seed: int) -> None:
+        """Draw the sensor noise (and reset()'s jitter) from a new stream, seeded ``seed``, from now on.
+
+        Two copies of a plant that differ only in this stream show how much a run depends on
+        the noise alone (bench/bench_open_loop.py).
+        """
+        self._rng = np.random.default_rng(int(seed))
+
     def close(self) -> None:
         """Motors off."""
         self._pending.clear()

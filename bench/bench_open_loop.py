@@ -1,0 +1,146 @@
+"""How far can any open-loop command hold the trot on this plant? A replay experiment.
+
+With feedback off, G2P sends what its maps answer for the task's desired kinematics: a command
+fixed in advance, the same every cycle. This bench asks what the best such command could do.
+It learns in-process with the defaults (babbling, then feedback-on trials), then runs one more
+feedback-on trial and records, tick by tick, the activations that produced it, with a copy of
+the whole rig (MuJoCo state, command queue, sensor-noise stream, tension controllers) taken at
+the trial's first tick. Those activations are then sent open loop, no feedback, from copies of
+that rig:
+
+- exactly as it was: the replay must give the recorded trial's RMSE (the simulation is
+  deterministic), which checks that the replay is faithful;
+- with another draw of the sensor noise (the tension controller's readings differ by
+  their noise, nothing else);
+- with every joint's starting angle moved by a small amount.
+
+Any gap between the first row and the others is the plant's open-loop sensitivity: no map
+that answers the desired kinematics alone, however exact, can do better than a command that
+already tracked the task closely, started from almost the same state.
+
+    python bench/bench_open_loop.py --seed 1
+    python bench/bench_open_loop.py --seed 2 --plant friction_scale=0
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import dataclasses
+import sys
+import time
+
+import numpy as np
+
+MARKS_S = (2.0, 4.0, 6.0, 10.0, 20.0)
+
+
+def _parse(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--babble", type=float, default=300.0, help="babbling duration (s of robot time)")
+    p.add_argument("--trials", type=int, default=15, help="feedback-on trials before the recorded one")
+    p.add_argument("--trial-duration", type=float, default=20.0)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="learner setting")
+    p.add_argument("--plant", action="append", default=[], metavar="NAME=VALUE", help="plant setting")
+    p.add_argument("--shifts", default="0.0001,0.001,0.01", help="starting-angle shifts to try (rad, comma-separated)")
+    return p.parse_args(argv)
+
+
+def record_trial(rig, duration_s: float):
+    """Run one feedback-on trial; returns (rig copy at its first tick, times, activations, angles, RMSE)."""
+    task = rig.task
+    phase = rig.session.begin_trial(duration_s, task.sample, rig.kind, getattr(task, "period_s", None))
+    snapshot = (copy.deepcopy(rig.plant), copy.deepcopy(rig.tension))
+    times, acts, angles = [], [], []
+    t0 = None
+    while not phase.done.is_set():
+        state = rig.plant.read()
+        act, _ = rig.tick()
+        t0 = state.time_s if t0 is None else t0
+        times.append(state.time_s - t0)
+        acts.append(act)
+        angles.append(state.position)
+    outcome = rig.session.finish_trial(phase, retrain=False)
+    n = round(duration_s / rig.dt_s)
+    return snapshot, np.array(times[:n]), np.array(acts[:n]), np.array(angles[:n]), outcome
+
+
+def replay(snapshot, acts: np.ndarray, sample, dt_s: float, *, noise_seed: int | None = None,
+           shift_rad: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Send ``acts`` open loop from a copy of ``snapshot``; returns (times, |error| per joint, rad)."""
+    import mujoco
+
+    from g2p_common.names import JOINT_NAMES
+
+    plant, tension = copy.deepcopy(snapshot[0]), copy.deepcopy(snapshot[1])
+    if noise_seed is not None:
+        plant.reseed_noise(noise_seed)
+    if shift_rad:
+        adr = [plant.model.joint(name).qposadr[0] for name in JOINT_NAMES]
+        plant.data.qpos[adr] += shift_rad
+        mujoco.mj_forward(plant.model, plant.data)
+    times, errors = [], []
+    t0 = plant.time_s
+    for act in acts:
+        state = plant.read()
+        t = state.time_s - t0
+        tension.set_tension(state.tension)
+        tension.set_activation(act, state.time_s)
+        plant.write(tension.command(state.time_s))
+        plant.step(dt_s)
+        times.append(t)
+        errors.append(np.abs(state.position - sample(t)[0]))
+    return np.array(times), np.array(errors)
+
+
+def _row(label: str, times: np.ndarray, errors: np.ndarray, duration_s: float) -> str:
+    from g2p_learner.refinement import rmse_last_half
+
+    zero = np.zeros_like(errors)
+    rmse = np.degrees(rmse_last_half(times, zero, errors, duration_s))
+    marks = []
+    for mark in MARKS_S:
+        window = (times > mark - 2.0) & (times <= mark)
+        marks.append(f"{np.degrees(errors[window].mean()):7.2f}" if window.any() else "      -")
+    return f"| {label:<44} | {rmse.mean():8.3f} | {rmse.max():8.2f} | " + " | ".join(marks) + " |"
+
+
+def main(argv=None) -> int:
+    from g2p_learner.pipeline import InProcessRig, setting_changes
+    from g2p_learner.session import LearnerConfig
+    from quad_sim_driver.plant import PlantConfig
+
+    args = _parse(argv)
+    learner = dataclasses.replace(LearnerConfig(seed=args.seed), **setting_changes(LearnerConfig(), args.set))
+    plant = dataclasses.replace(PlantConfig(seed=args.seed), **setting_changes(PlantConfig(), args.plant))
+    shifts = [float(s) for s in args.shifts.split(",") if s.strip()]
+    wall0 = time.perf_counter()
+    rig = InProcessRig(learner, plant, log=lambda line: None)
+    rig.babble(args.babble, args.seed)
+    results = rig.refine(args.trials, args.trial_duration) if args.trials > 0 else []
+    print(f"learning: {args.babble:.0f} s babbling, {len(results)} feedback-on trials, RMSE (deg) "
+          + " ".join(f"{np.degrees(o.rmse_mean):.2f}" for o in results))
+    snapshot, times, acts, angles, outcome = record_trial(rig, args.trial_duration)
+    desired = np.array([rig.task.sample(t)[0] for t in times])
+    print(f"recorded feedback-on trial: {np.degrees(outcome.rmse_mean):.3f} deg (per joint "
+          + " ".join(f"{v:.2f}" for v in np.degrees(outcome.rmse)) + ")")
+    print()
+    header = " | ".join(f"{m - 2:4.0f}-{m:.0f} s" for m in MARKS_S)
+    print("RMSE: mean over the 8 joints of each joint's RMSE over the trial's last half (deg); then the worst"
+          " joint's; then the mean |error| over all joints in 2 s windows (deg)")
+    print(f"| {'its activations sent open loop, from':<44} | RMSE     | worst jt | {header} |")
+    print("|" + "---|" * (3 + len(MARKS_S)))
+    print(_row("(the recorded trial itself, with feedback)", times, np.abs(angles - desired), args.trial_duration))
+    sample = rig.task.sample
+    rows = [("the same rig state (same noise draws)", {}),
+            ("the same state, another sensor-noise draw", {"noise_seed": args.seed + 7919})]
+    rows += [(f"every starting angle moved by {s:g} rad", {"shift_rad": s}) for s in shifts]
+    for label, kw in rows:
+        t, e = replay(snapshot, acts, sample, rig.dt_s, **kw)
+        print(_row(label, t, e, args.trial_duration))
+    print(f"\nwall {time.perf_counter() - wall0:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
