@@ -93,6 +93,40 @@ def replay(snapshot, acts: np.ndarray, sample, dt_s: float, *, noise_seed: int |
     return np.array(times), np.array(errors)
 
 
+def static_stiffness(plant, sample, period_s: float, pretension_n: float, max_tension_n: float,
+                     activations: dict[str, np.ndarray], poses: int = 6) -> list[str]:
+    """One leg's static stiffness along the task (N m/rad): gravity's and the tendons' at fixed tensions.
+
+    Under tension control a tendon adds no spring of its own, but its moment arm changes with
+    the joint angles, so at fixed tensions it adds -d(R^T f)/dq. With gravity's restoring
+    term, the smaller eigenvalue of their sum says whether a leg at rest, commanded open loop,
+    is pushed back (> 0) or away (< 0) when it strays from its pose. ``activations``: label ->
+    12 activations held fixed.
+    """
+    lines = []
+    zero = np.zeros(8)
+    h = 1e-4
+    for t in np.arange(poses) * period_s / poses:
+        q = sample(t)[0]
+        parts = [f"t {t:4.1f} s, hip {q[0]:+.2f} knee {q[1]:+.2f} rad:"]
+        for label, a in activations.items():
+            f = pretension_n + np.asarray(a) * (max_tension_n - pretension_n)
+            k_tendon = np.zeros((2, 2))
+            k_gravity = np.zeros((2, 2))
+            for j in range(2):
+                dq = np.zeros(8)
+                dq[j] = h
+                k_tendon[:, j] = -((plant.moment_arms(q + dq).T @ f) - (plant.moment_arms(q - dq).T @ f))[:2] / (2 * h)
+                k_gravity[:, j] = (plant.inverse_dynamics(q + dq, zero, zero)
+                                   - plant.inverse_dynamics(q - dq, zero, zero))[:2] / (2 * h)
+            total = np.linalg.eigvalsh(0.5 * (k_tendon + k_gravity + (k_tendon + k_gravity).T))
+            parts.append(f"{label}: gravity {np.diag(k_gravity)[0]:.4f} {np.diag(k_gravity)[1]:.4f}, "
+                         f"tendons {np.diag(k_tendon)[0]:+.4f} {np.diag(k_tendon)[1]:+.4f}, "
+                         f"smallest of the sum {total[0]:+.4f}")
+        lines.append(" ".join(parts[:1]) + "\n    " + "\n    ".join(parts[1:]))
+    return lines
+
+
 def _row(label: str, times: np.ndarray, errors: np.ndarray, duration_s: float) -> str:
     from g2p_learner.refinement import rmse_last_half
 
@@ -124,6 +158,8 @@ def main(argv=None) -> int:
     desired = np.array([rig.task.sample(t)[0] for t in times])
     print(f"recorded feedback-on trial: {np.degrees(outcome.rmse_mean):.3f} deg (per joint "
           + " ".join(f"{v:.2f}" for v in np.degrees(outcome.rmse)) + ")")
+    print("its activations, mean (min-max) per front-left tendon m0 m1 m2: "
+          + ", ".join(f"{acts[:, i].mean():.3f} ({acts[:, i].min():.3f}-{acts[:, i].max():.3f})" for i in range(3)))
     print()
     header = " | ".join(f"{m - 2:4.0f}-{m:.0f} s" for m in MARKS_S)
     print("RMSE: mean over the 8 joints of each joint's RMSE over the trial's last half (deg); then the worst"
@@ -138,6 +174,11 @@ def main(argv=None) -> int:
     for label, kw in rows:
         t, e = replay(snapshot, acts, sample, rig.dt_s, **kw)
         print(_row(label, t, e, args.trial_duration))
+    pi = rig.tension.pi.config
+    print("\nstatic stiffness of the front-left leg along the task (N m/rad; hip, knee):")
+    held = {"pretension alone": np.zeros(12), "the recorded trial's mean activations": acts.mean(axis=0)}
+    for line in static_stiffness(rig.plant, sample, rig.task.period_s, pi.pretension_n, pi.max_tension_n, held):
+        print("  " + line)
     print(f"\nwall {time.perf_counter() - wall0:.1f} s")
     return 0
 
