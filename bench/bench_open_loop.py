@@ -101,7 +101,9 @@ def static_stiffness(plant, sample, period_s: float, pretension_n: float, max_te
     the joint angles, so at fixed tensions it adds -d(R^T f)/dq. With gravity's restoring
     term, the smaller eigenvalue of their sum says whether a leg at rest, commanded open loop,
     is pushed back (> 0) or away (< 0) when it strays from its pose. ``activations``: label ->
-    12 activations held fixed.
+    12 activations held fixed. Also printed: the largest eigenvalue of any one tendon's own
+    term per newton; where it is <= 0, no tensions at or above the pretension do better than
+    the pretension alone.
     """
     lines = []
     zero = np.zeros(8)
@@ -123,6 +125,17 @@ def static_stiffness(plant, sample, period_s: float, pretension_n: float, max_te
             parts.append(f"{label}: gravity {np.diag(k_gravity)[0]:.4f} {np.diag(k_gravity)[1]:.4f}, "
                          f"tendons {np.diag(k_tendon)[0]:+.4f} {np.diag(k_tendon)[1]:+.4f}, "
                          f"smallest of the sum {total[0]:+.4f}")
+        # Each tendon's own term per newton: if none is positive anywhere, more tension on any
+        # tendon only lowers the stiffness, and the pretension row is the most any command gets.
+        own = []
+        for i in range(3):
+            k_i = np.zeros((2, 2))
+            for j in range(2):
+                dq = np.zeros(8)
+                dq[j] = h
+                k_i[:, j] = -(plant.moment_arms(q + dq)[i, :2] - plant.moment_arms(q - dq)[i, :2]) / (2 * h)
+            own.append(np.linalg.eigvalsh(0.5 * (k_i + k_i.T))[-1])
+        parts.append(f"largest eigenvalue of one tendon's own term, per newton: {max(own):+.1e}")
         lines.append(" ".join(parts[:1]) + "\n    " + "\n    ".join(parts[1:]))
     return lines
 
