@@ -20,6 +20,7 @@ already tracked the task closely, started from almost the same state.
 
     python bench/bench_open_loop.py --seed 1
     python bench/bench_open_loop.py --seed 2 --plant friction_scale=0
+    python bench/bench_open_loop.py --seed 2 --task orbit --task-set features=1.1,0.9,1.2,1.0,0.8,1.1,1.0,0.9,1.2,1.0
 """
 from __future__ import annotations
 
@@ -42,6 +43,9 @@ def _parse(argv=None) -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="learner setting")
     p.add_argument("--plant", action="append", default=[], metavar="NAME=VALUE", help="plant setting")
+    p.add_argument("--task", default="trot", help="trot or orbit")
+    p.add_argument("--task-set", action="append", default=[], metavar="NAME=VALUE",
+                   help="task parameter, e.g. --task-set features=1.1,0.9,1.2,1.0,0.8,1.1,1.0,0.9,1.2,1.0")
     p.add_argument("--shifts", default="0.0001,0.001,0.01", help="starting-angle shifts to try (rad, comma-separated)")
     return p.parse_args(argv)
 
@@ -156,13 +160,19 @@ def main(argv=None) -> int:
     from g2p_learner.pipeline import InProcessRig, setting_changes
     from g2p_learner.session import LearnerConfig
     from quad_sim_driver.plant import PlantConfig
+    from trajectory_gen.tasks import make_task
 
     args = _parse(argv)
     learner = dataclasses.replace(LearnerConfig(seed=args.seed), **setting_changes(LearnerConfig(), args.set))
     plant = dataclasses.replace(PlantConfig(seed=args.seed), **setting_changes(PlantConfig(), args.plant))
     shifts = [float(s) for s in args.shifts.split(",") if s.strip()]
     wall0 = time.perf_counter()
-    rig = InProcessRig(learner, plant, log=lambda line: None)
+    task_kwargs = {}
+    for pair in args.task_set:
+        name, _, value = pair.partition("=")
+        values = [float(v) for v in value.split(",")]
+        task_kwargs[name] = values if len(values) > 1 else values[0]
+    rig = InProcessRig(learner, plant, make_task(args.task, **task_kwargs), log=lambda line: None)
     rig.babble(args.babble, args.seed)
     results = rig.refine(args.trials, args.trial_duration) if args.trials > 0 else []
     print(f"learning: {args.babble:.0f} s babbling, {len(results)} feedback-on trials, RMSE (deg) "
