@@ -31,7 +31,9 @@ class InProcessRig:
         plant_config: the plant's settings (``quad_sim_driver.plant.PlantConfig``); default plant if None.
         task: the task to refine (an object with ``sample(t_s) -> (q, q', q'')`` and ``kind``);
             the default trot if None.
-        rest_s: robot time the legs idle before each phase (as while the graph trains).
+        rest_s: robot time the legs idle before the oracle's trial. Babbling runs and trials
+            start at the first tick after they are armed, as over the graph when the learner
+            resumes the driver it paused to train.
         log: progress lines go here.
     """
 
@@ -71,7 +73,6 @@ class InProcessRig:
             self.tick()
 
     def _run_phase(self, phase) -> None:
-        self.idle(self.rest_s)
         while not phase.done.is_set():
             self.tick()
 
