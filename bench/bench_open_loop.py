@@ -97,6 +97,34 @@ def replay(snapshot, acts: np.ndarray, sample, dt_s: float, *, noise_seed: int |
     return np.array(times), np.array(errors)
 
 
+def least_cocontraction(plant, angles: np.ndarray, acts: np.ndarray, pretension_n: float,
+                        max_tension_n: float) -> np.ndarray:
+    """The same joint torques with the least tension: each leg's tensions moved along its null space.
+
+    At every tick, each leg's three tensions (from ``acts``) are shifted along the null vector of
+    its moment arms at that tick's measured pose (``angles``) until the lowest reaches the
+    pretension: the torques stay, the co-contraction (and with it the tendons' negative
+    stiffness) is the least the tendons allow.
+    """
+    from g2p_common.names import LEGS, leg_joint_indices, leg_tendon_indices
+
+    span = max_tension_n - pretension_n
+    out = acts.copy()
+    for k, q in enumerate(angles):
+        arms = plant.moment_arms(q)
+        for leg in LEGS:
+            j, m = list(leg_joint_indices(leg)), list(leg_tendon_indices(leg))
+            n = np.linalg.svd(arms[np.ix_(m, j)].T)[2][-1]
+            if n.sum() < 0:
+                n = -n
+            if not (n > 1e-9).all():
+                continue  # no all-positive null vector at this pose: leave the tick as it was
+            f = pretension_n + acts[k, m] * span
+            f = f - ((f - pretension_n) / n).min() * n
+            out[k, m] = np.clip((f - pretension_n) / span, 0.0, 1.0)
+    return out
+
+
 def static_stiffness(plant, sample, period_s: float, pretension_n: float, max_tension_n: float,
                      activations: dict[str, np.ndarray], poses: int = 6) -> list[str]:
     """One leg's static stiffness along the task (N m/rad): gravity's and the tendons' at fixed tensions.
@@ -153,7 +181,7 @@ def _row(label: str, times: np.ndarray, errors: np.ndarray, duration_s: float) -
     for mark in MARKS_S:
         window = (times > mark - 2.0) & (times <= mark)
         marks.append(f"{np.degrees(errors[window].mean()):7.2f}" if window.any() else "      -")
-    return f"| {label:<44} | {rmse.mean():8.3f} | {rmse.max():8.2f} | " + " | ".join(marks) + " |"
+    return f"| {label:<52} | {rmse.mean():8.3f} | {rmse.max():8.2f} | " + " | ".join(marks) + " |"
 
 
 def main(argv=None) -> int:
@@ -187,17 +215,20 @@ def main(argv=None) -> int:
     header = " | ".join(f"{m - 2:4.0f}-{m:.0f} s" for m in MARKS_S)
     print("RMSE: mean over the 8 joints of each joint's RMSE over the trial's last half (deg); then the worst"
           " joint's; then the mean |error| over all joints in 2 s windows (deg)")
-    print(f"| {'its activations sent open loop, from':<44} | RMSE     | worst jt | {header} |")
+    print(f"| {'its activations sent open loop, from':<52} | RMSE     | worst jt | {header} |")
     print("|" + "---|" * (3 + len(MARKS_S)))
     print(_row("(the recorded trial itself, with feedback)", times, np.abs(angles - desired), args.trial_duration))
     sample = rig.task.sample
+    pi = rig.tension.pi.config
     rows = [("the same rig state (same noise draws)", {}),
             ("the same state, another sensor-noise draw", {"noise_seed": args.seed + 7919})]
     rows += [(f"every starting angle moved by {s:g} rad", {"shift_rad": s}) for s in shifts]
+    least = least_cocontraction(rig.plant, angles, acts, pi.pretension_n, pi.max_tension_n)
+    rows += [("the same torques, least co-contraction, same rig", {"acts": least}),
+             ("  the same, every starting angle moved by 0.0001 rad", {"acts": least, "shift_rad": 1e-4})]
     for label, kw in rows:
-        t, e = replay(snapshot, acts, sample, rig.dt_s, **kw)
+        t, e = replay(snapshot, kw.pop("acts", acts), sample, rig.dt_s, **kw)
         print(_row(label, t, e, args.trial_duration))
-    pi = rig.tension.pi.config
     print("\nstatic stiffness of the front-left leg along the task (N m/rad; hip, knee):")
     held = {"pretension alone": np.zeros(12), "the recorded trial's mean activations": acts.mean(axis=0)}
     for line in static_stiffness(rig.plant, sample, rig.task.period_s, pi.pretension_n, pi.max_tension_n, held):
