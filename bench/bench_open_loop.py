@@ -12,11 +12,14 @@ that rig:
   deterministic), which checks that the replay is faithful;
 - with another draw of the sensor noise (the tension controller's readings differ by
   their noise, nothing else);
-- with every joint's starting angle moved by a small amount.
+- with every joint's starting angle moved by a small amount;
+- with the same joint torques at the least co-contraction the tendons allow (see
+  ``least_cocontraction``), exactly and with the starting angles moved by 0.0001 rad.
 
-Any gap between the first row and the others is the plant's open-loop sensitivity: no map
-that answers the desired kinematics alone, however exact, can do better than a command that
-already tracked the task closely, started from almost the same state.
+Any gap between the first row and the others is the plant's open-loop sensitivity. The maps
+alone give a command of the same kind (fixed in advance); if the command that did track the
+task cannot hold it from almost the same state, better maps cannot be expected to. It also
+prints the legs' static stiffness along the cycle, gravity's and the tendons'.
 
     python bench/bench_open_loop.py --seed 1
     python bench/bench_open_loop.py --seed 2 --plant friction_scale=0
