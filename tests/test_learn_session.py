@@ -260,3 +260,25 @@ def test_integral_feedback_waits_for_ki_after_trials():
     rig.session.finish_trial(phase)
     with pytest.raises(ValueError, match="ki_after"):
         dataclasses.replace(FAST, ki_after=-1).validate()
+
+
+def test_pipeline_idle_before_picks_another_noise_draw(tmp_path):
+    """`--idle-before` changes the run only through the idle ticks (a repeat is the same to the bit)."""
+    import json
+
+    from g2p_learner.pipeline import main
+
+    quick = ["--babble", "3", "--trials", "1", "--trial-duration", "2", "--seed", "1",
+             "--set", "epochs_babble=2", "--set", "min_steps_babble=20", "--set", "ensemble=1",
+             "--set", "hidden=16"]
+
+    def run(idle: str, name: str) -> dict:
+        out = tmp_path / name
+        assert main([*quick, "--idle-before", idle, "--json", str(out)]) == 0
+        return json.loads(out.read_text())
+
+    a, b, c = run("0.5", "a.json"), run("0.5", "b.json"), run("0", "c.json")
+    assert a["babble_loss"] == b["babble_loss"] and a["rmse_deg"] == b["rmse_deg"]
+    assert a["babble_loss"] != c["babble_loss"]
+    with pytest.raises(SystemExit, match="idle-before"):
+        main([*quick, "--idle-before", "-1"])

@@ -136,6 +136,9 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--task", default="trot", help="trot or orbit")
     p.add_argument("--task-set", action="append", default=[], metavar="NAME=VALUE",
                    help="task parameter, e.g. --task-set amplitude=0.5,0.6 --task-set features=...")
+    p.add_argument("--idle-before", type=float, default=0.0, metavar="S",
+                   help="robot time the legs idle (activations 0) before the babbling; each value gives "
+                        "another draw of the sensor noise, like the idle ticks before a call over the graph")
     p.add_argument("--oracle", action="store_true", help="also run one inverse-dynamics oracle trial (for scale)")
     p.add_argument("--json", default="", help="write the results to this file")
     return p.parse_args(argv)
@@ -182,7 +185,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         task_kwargs[name] = vals if len(vals) > 1 else vals[0]
     task = make_task(args.task, **task_kwargs)
     t0 = time.perf_counter()
+    if not 0.0 <= args.idle_before <= 3600.0:
+        raise SystemExit(f"--idle-before must be in 0..3600 s, got {args.idle_before}")
     rig = InProcessRig(learner, plant, task)
+    rig.idle(args.idle_before)
     b = rig.babble(args.babble, args.seed)
     results = rig.refine(args.trials, args.trial_duration)
     wall = time.perf_counter() - t0
