@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import dataclasses
 import sys
 import time
 
@@ -78,6 +77,7 @@ def replay(snapshot, acts: np.ndarray, sample, dt_s: float, *, noise_seed: int |
     import mujoco
 
     from g2p_common.names import JOINT_NAMES
+    from g2p_learner.pipeline import step_open_loop
 
     plant, tension = copy.deepcopy(snapshot[0]), copy.deepcopy(snapshot[1])
     if noise_seed is not None:
@@ -91,10 +91,7 @@ def replay(snapshot, acts: np.ndarray, sample, dt_s: float, *, noise_seed: int |
     for act in acts:
         state = plant.read()
         t = state.time_s - t0
-        tension.set_tension(state.tension)
-        tension.set_activation(act, state.time_s)
-        plant.write(tension.command(state.time_s))
-        plant.step(dt_s)
+        step_open_loop(plant, tension, state, act, dt_s)
         times.append(t)
         errors.append(np.abs(state.position - sample(t)[0]))
     return np.array(times), np.array(errors)
@@ -145,17 +142,20 @@ def static_stiffness(plant, sample, period_s: float, pretension_n: float, max_te
     h = 1e-4
     for t in np.arange(poses) * period_s / poses:
         q = sample(t)[0]
+        # d(moment arms)/dq of the leg's two joints, (2 joints moved, 12 tendons, 8 joints), and
+        # gravity's stiffness: both depend on the pose only.
+        d_arms = np.zeros((2, 12, 8))
+        k_gravity = np.zeros((2, 2))
+        for j in range(2):
+            dq = np.zeros(8)
+            dq[j] = h
+            d_arms[j] = (plant.moment_arms(q + dq) - plant.moment_arms(q - dq)) / (2 * h)
+            k_gravity[:, j] = (plant.inverse_dynamics(q + dq, zero, zero)
+                               - plant.inverse_dynamics(q - dq, zero, zero))[:2] / (2 * h)
         parts = [f"t {t:4.1f} s, hip {q[0]:+.2f} knee {q[1]:+.2f} rad:"]
         for label, a in activations.items():
             f = pretension_n + np.asarray(a) * (max_tension_n - pretension_n)
-            k_tendon = np.zeros((2, 2))
-            k_gravity = np.zeros((2, 2))
-            for j in range(2):
-                dq = np.zeros(8)
-                dq[j] = h
-                k_tendon[:, j] = -((plant.moment_arms(q + dq).T @ f) - (plant.moment_arms(q - dq).T @ f))[:2] / (2 * h)
-                k_gravity[:, j] = (plant.inverse_dynamics(q + dq, zero, zero)
-                                   - plant.inverse_dynamics(q - dq, zero, zero))[:2] / (2 * h)
+            k_tendon = -np.stack([d_arms[j].T @ f for j in range(2)], axis=1)[:2]
             total = np.linalg.eigvalsh(0.5 * (k_tendon + k_gravity + (k_tendon + k_gravity).T))
             parts.append(f"{label}: gravity {np.diag(k_gravity)[0]:.4f} {np.diag(k_gravity)[1]:.4f}, "
                          f"tendons {np.diag(k_tendon)[0]:+.4f} {np.diag(k_tendon)[1]:+.4f}, "
@@ -164,11 +164,7 @@ def static_stiffness(plant, sample, period_s: float, pretension_n: float, max_te
         # tendon only lowers the stiffness, and the pretension row is the most any command gets.
         own = []
         for i in range(3):
-            k_i = np.zeros((2, 2))
-            for j in range(2):
-                dq = np.zeros(8)
-                dq[j] = h
-                k_i[:, j] = -(plant.moment_arms(q + dq)[i, :2] - plant.moment_arms(q - dq)[i, :2]) / (2 * h)
+            k_i = -d_arms[:, i, :2].T
             own.append(np.linalg.eigvalsh(0.5 * (k_i + k_i.T))[-1])
         parts.append(f"largest eigenvalue of one tendon's own term, per newton: {max(own):+.1e}")
         lines.append(" ".join(parts[:1]) + "\n    " + "\n    ".join(parts[1:]))
@@ -188,22 +184,18 @@ def _row(label: str, times: np.ndarray, errors: np.ndarray, duration_s: float) -
 
 
 def main(argv=None) -> int:
-    from g2p_learner.pipeline import InProcessRig, setting_changes
+    from g2p_learner import pipeline
     from g2p_learner.session import LearnerConfig
     from quad_sim_driver.plant import PlantConfig
     from trajectory_gen.tasks import make_task
 
     args = _parse(argv)
-    learner = dataclasses.replace(LearnerConfig(seed=args.seed), **setting_changes(LearnerConfig(), args.set))
-    plant = dataclasses.replace(PlantConfig(seed=args.seed), **setting_changes(PlantConfig(), args.plant))
+    learner = pipeline._apply(LearnerConfig(seed=args.seed), args.set)
+    plant = pipeline._apply(PlantConfig(seed=args.seed), args.plant)
     shifts = [float(s) for s in args.shifts.split(",") if s.strip()]
     wall0 = time.perf_counter()
-    task_kwargs = {}
-    for pair in args.task_set:
-        name, _, value = pair.partition("=")
-        values = [float(v) for v in value.split(",")]
-        task_kwargs[name] = values if len(values) > 1 else values[0]
-    rig = InProcessRig(learner, plant, make_task(args.task, **task_kwargs), log=lambda line: None)
+    task = make_task(args.task, **pipeline.task_settings(args.task_set))
+    rig = pipeline.InProcessRig(learner, plant, task, log=lambda line: None)
     rig.babble(args.babble, args.seed)
     results = rig.refine(args.trials, args.trial_duration) if args.trials > 0 else []
     print(f"learning: {args.babble:.0f} s babbling, {len(results)} feedback-on trials, RMSE (deg) "

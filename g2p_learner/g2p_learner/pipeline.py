@@ -23,6 +23,15 @@ import numpy as np
 from g2p_learner.session import BabbleOutcome, LearnerConfig, LearnerSession, TrialOutcome
 
 
+def step_open_loop(plant, tension, state, activation: np.ndarray, dt_s: float) -> None:
+    """One tick after ``state`` was read: the tension PI turns ``activation`` into voltages with
+    the state's tensions, and the plant applies them for ``dt_s``."""
+    tension.set_tension(state.tension)
+    tension.set_activation(activation, state.time_s)
+    plant.write(tension.command(state.time_s))
+    plant.step(dt_s)
+
+
 class InProcessRig:
     """A simulated robot, its tension controllers and a learner, stepped together.
 
@@ -61,10 +70,7 @@ class InProcessRig:
         """One control tick of the whole loop; returns (activation, mode)."""
         state = self.plant.read()
         act, mode, _, _ = self.session.tick(state.time_s, state.position)
-        self.tension.set_tension(state.tension)
-        self.tension.set_activation(act, state.time_s)
-        self.plant.write(self.tension.command(state.time_s))
-        self.plant.step(self.dt_s)
+        step_open_loop(self.plant, self.tension, state, act, self.dt_s)
         self.ticks += 1
         return act, mode
 
@@ -97,10 +103,7 @@ class InProcessRig:
         for _ in range(round(duration_s / self.dt_s)):
             state = self.plant.read()
             t = state.time_s - t0
-            self.tension.set_tension(state.tension)
-            self.tension.set_activation(oracle.activation(t), state.time_s)
-            self.plant.write(self.tension.command(state.time_s))
-            self.plant.step(self.dt_s)
+            step_open_loop(self.plant, self.tension, state, oracle.activation(t), self.dt_s)
             ts.append(t)
             qs.append(state.position)
             qd.append(self.task.sample(t)[0])
@@ -170,23 +173,28 @@ def _apply(obj, pairs: list[str]):
     return dataclasses.replace(obj, **setting_changes(obj, pairs))
 
 
+def task_settings(pairs: Sequence[str]) -> dict:
+    """``NAME=V`` or ``NAME=V1,V2,...`` strings as make_task keyword arguments (a float or a list)."""
+    kwargs = {}
+    for pair in pairs:
+        name, _, value = pair.partition("=")
+        vals = [float(v) for v in value.split(",")]
+        kwargs[name] = vals if len(vals) > 1 else vals[0]
+    return kwargs
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run a babble + refine curriculum in-process and print one line per trial."""
     from quad_sim_driver.plant import PlantConfig
     from trajectory_gen.tasks import make_task
 
     args = _parse(argv)
-    learner = _apply(LearnerConfig(seed=args.seed), args.set)
-    plant = _apply(PlantConfig(seed=args.seed), args.plant)
-    task_kwargs = {}
-    for pair in args.task_set:
-        name, _, value = pair.partition("=")
-        vals = [float(v) for v in value.split(",")]
-        task_kwargs[name] = vals if len(vals) > 1 else vals[0]
-    task = make_task(args.task, **task_kwargs)
-    t0 = time.perf_counter()
     if not 0.0 <= args.idle_before <= 3600.0:
         raise SystemExit(f"--idle-before must be in 0..3600 s, got {args.idle_before}")
+    learner = _apply(LearnerConfig(seed=args.seed), args.set)
+    plant = _apply(PlantConfig(seed=args.seed), args.plant)
+    task = make_task(args.task, **task_settings(args.task_set))
+    t0 = time.perf_counter()
     rig = InProcessRig(learner, plant, task)
     rig.idle(args.idle_before)
     b = rig.babble(args.babble, args.seed)
