@@ -5,6 +5,7 @@ find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(std_msgs REQUIRED)
 find_package(builtin_interfaces REQUIRED)
+find_package(action_msgs REQUIRED)
 find_package(ament_cmake_python REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
@@ -15,7 +16,9 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/TrialResult.msg"
   "srv/Babble.srv"
   "srv/Refine.srv"
-  DEPENDENCIES std_msgs builtin_interfaces
+  "action/Babbling.action"
+  "action/Refinement.action"
+  DEPENDENCIES std_msgs builtin_interfaces action_msgs
 )
 
 # Pure-Python helpers every node package shares (names, parameters, QoS, kinematics).
