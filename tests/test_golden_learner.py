@@ -1,0 +1,81 @@
+"""Golden regression test of the learning loop: a short seeded curriculum, in-process.
+
+Runs the in-process rig (MuJoCo plant, tension PI, learner session with the default settings)
+through 20 s of babbling and two 5 s trials, and compares a fingerprint of what it did with
+the one stored in ``tests/golden/learner.json``:
+
+- every activation the learner sent, babbling and trials, tick by tick;
+- the final weights of every network;
+- the babbling loss and each trial's per-joint RMSE.
+
+The fingerprint changes when anything the learner computes changes, to the last bit. A change
+that is meant to change behaviour updates the stored file in its own commit, which says why:
+
+    python tests/test_golden_learner.py --update
+
+The stored values are those of the pinned torch, MuJoCo and numpy on this machine kind.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+GOLDEN = Path(__file__).resolve().parent / "golden" / "learner.json"
+BABBLE_S = 20.0
+TRIALS = 2
+TRIAL_S = 5.0
+SEED = 1
+
+
+def run_curriculum() -> dict:
+    """Run the short curriculum and return its fingerprint and the numbers behind it."""
+    from g2p_learner.pipeline import InProcessRig
+    from g2p_learner.session import LearnerConfig
+    from quad_sim_driver.plant import PlantConfig
+
+    rig = InProcessRig(LearnerConfig(seed=SEED), PlantConfig(seed=SEED), log=lambda _line: None)
+    digest = hashlib.sha256()
+    real_tick = rig.tick
+
+    def tick():
+        act, mode = real_tick()
+        digest.update(np.asarray(act, dtype=np.float64).tobytes())
+        return act, mode
+
+    rig.tick = tick
+    babble = rig.babble(BABBLE_S, SEED)
+    trials = rig.refine(TRIALS, TRIAL_S)
+    maps = rig.session.maps
+    for name in sorted(maps.params):
+        digest.update(maps.params[name].detach().numpy().tobytes())
+    digest.update(repr(babble.train_loss).encode())
+    for o in trials:
+        digest.update(np.asarray(o.rmse, dtype=np.float64).tobytes())
+    return {
+        "fingerprint": digest.hexdigest()[:16],
+        "ticks": rig.ticks,
+        "babble_loss": float(babble.train_loss),
+        "rmse_deg": [[float(np.degrees(v)) for v in o.rmse] for o in trials],
+    }
+
+
+def test_short_curriculum_matches_golden():
+    stored = json.loads(GOLDEN.read_text())
+    got = run_curriculum()
+    assert got["ticks"] == stored["ticks"], "the curriculum ran a different number of ticks"
+    assert got == stored, (
+        "the learning loop's behaviour changed; if that is intended, run "
+        "`python tests/test_golden_learner.py --update` and commit the new file on its own, saying why.\n"
+        f"stored: {json.dumps(stored)}\nnow:    {json.dumps(got)}")
+
+
+if __name__ == "__main__":
+    result = run_curriculum()
+    print(json.dumps(result, indent=1))
+    if "--update" in sys.argv[1:]:
+        GOLDEN.write_text(json.dumps(result, indent=1) + "\n")
+        print(f"written {GOLDEN}")
