@@ -200,7 +200,7 @@ def test_batch_prediction_clips_inputs_to_the_babbling_range_when_asked():
 
 @pytest.mark.parametrize("hidden_activation, output_activation, ensemble",
                          [("tanh", "linear", 1), ("tanh", "linear", 3), ("relu", "sigmoid", 2),
-                          ("sigmoid", "linear", 1)])
+                          ("sigmoid", "linear", 1), ("linear", "linear", 1)])
 def test_slopes_are_the_derivatives_of_the_answer(hidden_activation, output_activation, ensemble):
     X, Y = _synthetic(500)
     cfg = MapConfig(hidden=16, hidden_activation=hidden_activation, output_activation=output_activation,

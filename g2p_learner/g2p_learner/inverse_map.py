@@ -27,7 +27,7 @@ from g2p_common import arrays
 from g2p_common.arrays import clip
 from g2p_learner.dataset import N_INPUTS, N_LEGS, N_OUTPUTS
 
-HIDDEN_ACTIVATIONS = ("tanh", "sigmoid", "relu")
+HIDDEN_ACTIVATIONS = ("tanh", "sigmoid", "relu", "linear")
 OUTPUT_ACTIVATIONS = ("linear", "sigmoid")
 _BLOCK = 2048  # samples per block of predict_batch
 
@@ -42,7 +42,8 @@ class MapConfig:
             trained on the same data; the leg's map answers with their mean. Where the data
             are thin (short babbling, poses near the stops) single networks disagree, and
             their mean is steadier than any one of them.
-        hidden_activation: ``tanh``, ``sigmoid`` or ``relu``.
+        hidden_activation: ``tanh``, ``sigmoid``, ``relu`` or ``linear`` (the seed paper's: the
+            network is then an affine map of its inputs).
         output_activation: ``linear`` (clipped to 0..1 at use) or ``sigmoid``.
         learning_rate: Adam's step size.
         batch_size: samples per mini-batch.
@@ -114,6 +115,8 @@ def _np_act(name: str, x: np.ndarray) -> np.ndarray:
         return np.tanh(x)
     if name == "sigmoid":
         return 0.5 * (1.0 + np.tanh(0.5 * x))
+    if name == "linear":
+        return x
     return np.maximum(x, 0.0)
 
 
@@ -125,6 +128,8 @@ def _torch_act(name: str, x: torch.Tensor) -> torch.Tensor:
         return s * 2.0 - 1.0 if torch.is_grad_enabled() else s.mul_(2.0).sub_(1.0)  # in place without autograd
     if name == "sigmoid":
         return torch.sigmoid(x)
+    if name == "linear":
+        return x
     return torch.relu(x)
 
 
@@ -386,7 +391,7 @@ class InverseMaps:
                 d_z.mul_(1.0 - h * h)
             elif cfg.hidden_activation == "sigmoid":
                 d_z.mul_(h * (1.0 - h))
-            else:
+            elif cfg.hidden_activation != "linear":
                 d_z.mul_(z > 0)
             p["w1"].grad = torch.bmm(xs.transpose(1, 2), d_z)
             p["b1"].grad = d_z.sum(dim=1, keepdim=True)
@@ -478,7 +483,8 @@ class InverseMaps:
         p, m = self._np, self._members
         hid, out = self._one_tick(x)
         name = self.config.hidden_activation
-        rate = 1.0 - hid * hid if name == "tanh" else hid * (1.0 - hid) if name == "sigmoid" else (hid > 0.0) * 1.0
+        rate = (1.0 - hid * hid if name == "tanh" else hid * (1.0 - hid) if name == "sigmoid"
+                else np.ones_like(hid) if name == "linear" else (hid > 0.0) * 1.0)
         inv_std = np.tile(p["inv_std"], (m, 1)) if m > 1 else p["inv_std"]
         slopes = np.matmul(p["w1"] * rate[:, None, :], p["w2"]).transpose(0, 2, 1) * inv_std[:, None, :]
         if self.config.output_activation == "sigmoid":
