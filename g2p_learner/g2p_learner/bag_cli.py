@@ -8,6 +8,13 @@ The fallback ``ros2`` command calls :func:`main` with the words after ``bag``; i
     ros2 bag play BAG [-r RATE] [--clock [HZ]] [--topics T ...] [-l] [-d DELAY] [--start-offset S]
                   [--wait-for-subscribers [TIMEOUT_S]]
     ros2 bag info BAG [-s mcap]
+    ros2 bag reindex BAG [-s mcap]
+
+``reindex`` repairs a bag whose recorder was killed (:mod:`g2p_learner.bag_reindex`): every
+MCAP file not closed properly is written again whole (summary and footer) from its readable
+records, and ``metadata.yaml`` is rewritten from what the files hold, so that rosbag2,
+``rosbags`` and the ``mcap`` library read every message the files held. It prints one line
+per file saying what it did.
 
 ``record`` stops (and closes the bag) on Ctrl-C or SIGTERM; ``play`` returns when the bag has
 played (or on Ctrl-C when looping). ``info`` prints rosbag2's summary of what the files really
@@ -37,7 +44,7 @@ def _error(msg: str) -> int:
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ros2 bag", description="Various rosbag related sub-commands "
-                                "(fallback of the G2P workspace: record, play, info)")
+                                "(fallback of the G2P workspace: record, play, info, reindex)")
     sub = p.add_subparsers(dest="verb", metavar="Commands")
 
     rec = sub.add_parser("record", help="Record ROS data to a bag",
@@ -81,6 +88,12 @@ def _parser() -> argparse.ArgumentParser:
                           description="Print information about a bag to the screen")
     info.add_argument("bag_path", help="Bag to open (folder with metadata.yaml, or an .mcap file).")
     info.add_argument("-s", "--storage", default="", help="Storage identifier (only mcap here).")
+
+    rei = sub.add_parser("reindex", help="Reconstruct metadata file for a bag",
+                         description="Reconstruct metadata file for a bag (and, here, the summary and footer of "
+                         "MCAP files a killed recorder left unfinished)")
+    rei.add_argument("bag_path", help="Bag to open (the bag folder).")
+    rei.add_argument("-s", "--storage", default="", help="Storage implementation of bag (only mcap here).")
     return p
 
 
@@ -173,6 +186,27 @@ def info(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def reindex(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from g2p_learner.bag_reindex import reindex as reindex_bag
+
+    bad = _check_storage(args.storage)
+    if bad is not None:
+        return bad
+    path = Path(args.bag_path)
+    if not path.exists():
+        return _error(f"Bag path '{path}' does not exist!")
+    if not path.is_dir():
+        return _error(f"Must specify a bag directory (got the file {path}; give the folder that holds it)")
+    try:
+        report = reindex_bag(path)
+    except BagError as exc:
+        return _error(str(exc))
+    print(report.text(), flush=True)
+    return EXIT_OK
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``ros2 bag VERB ...``; return the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -184,7 +218,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.verb is None:
         parser.print_help(sys.stderr)
         return EXIT_USAGE
-    return {"record": record, "play": play, "info": info}[args.verb](args)
+    return {"record": record, "play": play, "info": info, "reindex": reindex}[args.verb](args)
 
 
 if __name__ == "__main__":

@@ -36,7 +36,12 @@ for every per-tick topic: /quad/joint_states, /quad/activation, /quad/motor_comm
 
 SIGINT or SIGTERM closes the bag (summary, footer, final metadata). After ``kill -9`` the
 file holds every chunk closed so far (``flush_period`` bounds the loss) and
-``metadata.yaml`` the counts of the last rewrite; :mod:`g2p_learner.bag_reader` reads it.
+``metadata.yaml`` the counts of the last rewrite; :mod:`g2p_learner.bag_reader` reads it,
+and ``ros2 bag reindex`` (:mod:`g2p_learner.bag_reindex`) makes it whole for every reader.
+Started again on the folder of such an unfinished bag, the recorder reindexes it, logs what
+the bag holds, and refuses to record (exit status 1, the bag left complete and untouched
+otherwise): a bag folder is written by one recorder run, as with ``ros2 bag record``, and a
+new run needs another ``output``.
 """
 from __future__ import annotations
 
@@ -58,7 +63,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from g2p_common import qos
 from g2p_common.node_main import run_node
 from g2p_common.params import ParamBinder
-from g2p_learner import bag_format, msg_defs
+from g2p_learner import bag_format, bag_reindex, msg_defs
+from g2p_learner.bag_reader import BagError
 from g2p_learner.bag_writer import COMPRESSIONS, BagWriteError, BagWriter, WriterConfig
 
 CONTRACT_TOPICS = (
@@ -192,6 +198,8 @@ class RecorderNode(Node):
         self._regex = re.compile(cfg.regex) if cfg.regex else None
         self._exclude = re.compile(cfg.exclude_regex) if cfg.exclude_regex else None
         output = Path(cfg.output or default_output()).expanduser()
+        if output.is_dir() and bag_reindex.needs_reindex(output):
+            self._reindex_and_refuse(output)
         try:
             self.writer = BagWriter(output, writer_config(cfg), custom_data={
                 "g2p_recorder_time": "sim" if self._sim_time else "receive"})
@@ -215,6 +223,20 @@ class RecorderNode(Node):
             self._status_timer = self.create_timer(cfg.status_period, self._log_status, clock=steady)
         what = "all topics" if cfg.all_topics else ", ".join(cfg.topics) + (f" + /{cfg.regex}/" if cfg.regex else "")
         self.get_logger().info(f"recording {what} to {output} ({'sim' if self._sim_time else 'receive'} time)")
+
+    def _reindex_and_refuse(self, output: Path) -> None:
+        """Make the unfinished bag in ``output`` whole, then refuse to record into it."""
+        try:
+            report = bag_reindex.reindex(output)
+        except BagError as exc:
+            raise ValueError(f"output folder {output} holds a bag that was not closed, and reindexing it failed: "
+                             f"{exc}; nothing was recorded: choose another output") from None
+        for line in report.text().splitlines():
+            self.get_logger().warning(f"reindex {output}: {line}")
+        raise ValueError(
+            f"output folder {output} held a bag that was not closed (its recorder was killed?): reindexed it "
+            f"({report.message_count} messages, readable by rosbag2, rosbags and mcap now); nothing was recorded: "
+            f"choose another output to record")
 
     # ------------------------------------------------------------------ discovery
     def _wanted(self, name: str) -> bool:

@@ -10,6 +10,7 @@ command line the project's scripts and users need:
     ros2 service list [-t] | call SERVICE TYPE [YAML] [-r RATE]
     ros2 node list
     ros2 param get NODE NAME | set NODE NAME VALUE
+    ros2 action list [-t] | info ACTION [-t] | send_goal ACTION TYPE [GOAL] [-f]
     ros2 bag ...          (provided by g2p_learner.bag_cli, the recording work)
 
 Anything else exits with status 2 and names what is supported. Each invocation is
@@ -71,7 +72,10 @@ class Command:
 COMMANDS: dict[str, Command] = {
     c.name: c
     for c in (
+        Command("action", "g2p_common.ros2cli.action_cmd:main", "Various action related sub-commands",
+                verbs=("info", "list", "send_goal")),
         Command("bag", "g2p_learner.bag_cli:main", "Various rosbag related sub-commands",
+                verbs=("info", "play", "record", "reindex"),
                 provided_by="the MCAP recording work in g2p_learner"),
         Command("node", "g2p_common.ros2cli.node_cmd:main", "Various node related sub-commands",
                 verbs=("list",)),
