@@ -1,4 +1,4 @@
-"""``replay``: plays a bag back onto its topics with the original timing.
+"""``replay``: plays a bag back onto its topics with the original timing (parameters: docs/recording.md).
 
     ros2 run g2p_learner replay --ros-args -p bag:=runs/bag1 [-p rate:=2.0] [-p clock:=true]
         [-p topics:="[/quad/joint_states]"] [-p loop:=true] [-p delay:=1.0]
