@@ -21,7 +21,7 @@ from rclpy.task import Future
 
 
 class SlicedEventsExecutor:
-    """What ``g2p_common.node_main.run_node`` needs of an executor: ``add_node`` and ``spin``.
+    """What ``g2p_common.node_main.run_node`` needs of an executor: ``add_node``, ``spin_once`` and ``spin``.
 
     Args:
         slice_s: longest time one ``spin_once`` blocks; shutdown is noticed within it.
@@ -38,14 +38,23 @@ class SlicedEventsExecutor:
     def spin(self) -> None:
         """Spin until the context shuts down (raises ExternalShutdownException then)."""
         while self._context.ok():
-            try:
-                # A new future each slice: the executor adds a done-callback to it and never removes it.
-                self._executor.spin_until_future_complete(Future(), timeout_sec=self._slice_s)
-            except _rclpy.RCLError:
-                # A callback that ran while Ctrl-C shut the context down: stop, do not crash.
-                if self._context.ok():
-                    raise
-                raise ExternalShutdownException() from None
+            self.spin_once(self._slice_s)
+
+    def spin_once(self, timeout_sec: float | None = None) -> None:
+        """Run every callback that comes within one slice (``timeout_sec``, else ``slice_s``).
+
+        Raises:
+            ExternalShutdownException: if the context was shut down under a callback.
+        """
+        try:
+            # A new future each slice: the executor adds a done-callback to it and never removes it.
+            self._executor.spin_until_future_complete(
+                Future(), timeout_sec=self._slice_s if timeout_sec is None else timeout_sec)
+        except _rclpy.RCLError:
+            # A callback that ran while another thread shut the context down: stop, do not crash.
+            if self._context.ok():
+                raise
+            raise ExternalShutdownException() from None
 
     def shutdown(self) -> None:
         self._executor.shutdown()
