@@ -161,42 +161,90 @@ def foot_positions(q: np.ndarray, geom: LegGeometry | None = None) -> np.ndarray
     return leg_points(q, geom)[..., 2, :]
 
 
+class TendonRouting:
+    """The tendons' path points of one geometry, tabulated once and placed per pose with numpy.
+
+    Every tendon's points are, in order: the spool (at rest), the eyelet, the hip wrap (all
+    fixed to the chassis), then for m0 and m2 the thigh guide and the knee wrap (on the
+    thigh), and last the attachment (on the thigh for m1, on the shank for m0 and m2).
+
+    Args:
+        geom: the robot's dimensions; default the simulated model's.
+    """
+
+    FIXED, THIGH, SHANK = 0, 1, 2
+
+    def __init__(self, geom: LegGeometry | None = None) -> None:
+        geom = geom or LegGeometry()
+        self.geometry = geom
+        a, lt = geom.attach_offset_m, geom.thigh_length_m
+        hips = geom.hips()
+        local, frame, leg_of, lengths = [], [], [], []
+        for i, leg in enumerate(LEGS):
+            inward, side = leg_inward_sign(leg), leg_side_sign(leg)
+            for j, m in enumerate(TENDONS_PER_LEG):
+                dy = side * (j - 1) * geom.tendon_spacing_m
+                x_wrap = _HIP_SIDE[m] * inward * geom.hip_wrap_radius_m
+                pts = [(hips[i] + (x_wrap, dy, z), self.FIXED)
+                       for z in (geom.spool_height_m, geom.eyelet_height_m, 0.0)]
+                if m in _KNEE_SIDE:
+                    kx = _KNEE_SIDE[m] * inward
+                    pts.append((np.array([-inward * a, dy, -geom.via_depth_m]), self.THIGH))
+                    pts.append((np.array([kx * geom.knee_wrap_radius_m, dy, -lt]), self.THIGH))
+                    pts.append((np.array([kx * a, dy, -geom.shank_attach_depth_m]), self.SHANK))
+                else:
+                    pts.append((np.array([inward * a, dy, -geom.m1_attach_depth_m]), self.THIGH))
+                for xyz, f in pts:
+                    local.append(xyz)
+                    frame.append(f)
+                    leg_of.append(i)
+                lengths.append(len(pts))
+        self._local = np.array(local, dtype=np.float64)
+        self._frame = np.array(frame)
+        self._leg = np.array(leg_of)
+        self._thigh = self._frame == self.THIGH
+        self._shank = self._frame == self.SHANK
+        self._thigh_leg, self._shank_leg = self._leg[self._thigh], self._leg[self._shank]
+        self.lengths = tuple(lengths)
+        """Points of each tendon, in the interface's tendon order."""
+        self.starts = tuple(int(v) for v in np.cumsum((0, *lengths[:-1])))
+
+    @property
+    def n_points(self) -> int:
+        return len(self._local)
+
+    def points(self, q: Sequence[float] | np.ndarray) -> np.ndarray:
+        """(n_points, 3) path points (m) of all twelve tendons for 8 joint angles ``q`` (rad).
+
+        Tendon k's points are rows ``starts[k] : starts[k] + lengths[k]``.
+
+        Raises:
+            ValueError: if ``q`` is not 8 values.
+        """
+        q = np.asarray(q, dtype=np.float64).reshape(-1)
+        pts = leg_points(q, self.geometry)
+        phi_t, phi_s = segment_angles(q)
+        out = self._local.copy()
+        th, sh = self._thigh, self._shank
+        out[th] = pts[self._thigh_leg, 0] + _rotate_y(self._local[th], phi_t[self._thigh_leg])
+        out[sh] = pts[self._shank_leg, 1] + _rotate_y(self._local[sh], phi_s[self._shank_leg])
+        return out
+
+
 def tendon_paths(q: Sequence[float] | np.ndarray, geom: LegGeometry | None = None) -> list[np.ndarray]:
-    """The points each tendon runs through, for one pose.
+    """The points each tendon runs through, for one pose (see :class:`TendonRouting`).
 
     Args:
         q: 8 joint angles (rad) in the interface's order.
         geom: the robot's dimensions; default the simulated model's.
 
     Returns:
-        12 arrays in the interface's tendon order, each (k, 3) metres: the spool (at rest),
-        the eyelet, the hip wrap, then for m0 and m2 the thigh guide and the knee wrap, and
-        last the attachment (k = 6 for m0 and m2, 4 for m1).
+        12 arrays in the interface's tendon order, each (k, 3) metres (k = 6 for m0 and m2,
+        4 for m1).
 
     Raises:
         ValueError: if ``q`` is not 8 values.
     """
-    geom = geom or LegGeometry()
-    q = np.asarray(q, dtype=np.float64).reshape(-1)
-    pts = leg_points(q, geom)
-    phi_t, phi_s = segment_angles(q)
-    a, lt = geom.attach_offset_m, geom.thigh_length_m
-    out = []
-    for i, leg in enumerate(LEGS):
-        inward, side = leg_inward_sign(leg), leg_side_sign(leg)
-        hip, knee = pts[i, 0], pts[i, 1]
-        for j, m in enumerate(TENDONS_PER_LEG):
-            dy = side * (j - 1) * geom.tendon_spacing_m
-            hx = _HIP_SIDE[m] * inward
-            x_wrap = hx * geom.hip_wrap_radius_m
-            path = [hip + np.array([x_wrap, dy, z]) for z in (geom.spool_height_m, geom.eyelet_height_m, 0.0)]
-            if m in _KNEE_SIDE:
-                kx = _KNEE_SIDE[m] * inward
-                path.append(hip + _rotate_y(np.array([-inward * a, dy, -geom.via_depth_m]), phi_t[i]))
-                path.append(hip + _rotate_y(np.array([kx * geom.knee_wrap_radius_m, dy, -lt]), phi_t[i]))
-                attach = np.array([kx * a, dy, -geom.shank_attach_depth_m])
-                path.append(knee + _rotate_y(attach, phi_s[i]))
-            else:
-                path.append(hip + _rotate_y(np.array([inward * a, dy, -geom.m1_attach_depth_m]), phi_t[i]))
-            out.append(np.array(path))
-    return out
+    routing = TendonRouting(geom)
+    pts = routing.points(q)
+    return [pts[s:s + n] for s, n in zip(routing.starts, routing.lengths, strict=True)]
