@@ -1,8 +1,8 @@
 """Find message and service classes from their names, as ros2cli does.
 
-Accepted names: ``pkg/msg/Type`` and ``pkg/srv/Type`` (full form) and the short ``pkg/Type``,
-where the kind (``msg`` or ``srv``) is implied by the command. No rclpy import: the generated
-Python modules of the interface packages are imported directly.
+Accepted names: ``pkg/msg/Type``, ``pkg/srv/Type`` and ``pkg/action/Type`` (full form) and the
+short ``pkg/Type``, where the kind (``msg``, ``srv`` or ``action``) is implied by the command.
+No rclpy import: the generated Python modules of the interface packages are imported directly.
 """
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from typing import Any
 from g2p_common.ros2cli.errors import CliError
 from g2p_common.type_import import InterfaceImportError, import_interface
 
-_KINDS = {"msg": "message", "srv": "service"}
+_KINDS = {"msg": "message", "srv": "service", "action": "action"}
 
 
 def _split(name: str, kind: str) -> tuple[str, str, str]:
@@ -37,7 +37,8 @@ def _import(name: str, kind: str) -> Any:
             raise CliError(
                 f"The passed {what} type '{name}' is invalid: no interface package {pkg}.{ns} ({hint})"
             ) from None
-        fits = (lambda c: hasattr(c, "Request")) if kind == "srv" else (lambda c: hasattr(c, "SLOT_TYPES"))
+        fits = {"srv": lambda c: hasattr(c, "Request"), "action": lambda c: hasattr(c, "Goal")}.get(
+            kind, lambda c: hasattr(c, "SLOT_TYPES"))
         known = sorted(n for n in dir(exc.module) if n[:1].isupper() and fits(getattr(exc.module, n)))
         raise CliError(
             f"The passed {what} type '{name}' is invalid: {pkg}/{ns} has no {iface}"
@@ -70,6 +71,19 @@ def load_service(name: str) -> type:
     cls = _import(name, "srv")
     if not (hasattr(cls, "Request") and hasattr(cls, "Response")):
         raise CliError(f"The passed type '{name}' is not a service")
+    return cls
+
+
+def load_action(name: str) -> type:
+    """The action class called ``name`` (``pkg/action/Type`` or ``pkg/Type``).
+
+    Raises:
+        CliError: if the name is malformed, the package or the type does not exist, or the
+            type is not an action.
+    """
+    cls = _import(name, "action")
+    if not all(hasattr(cls, part) for part in ("Goal", "Result", "Feedback")):
+        raise CliError(f"The passed type '{name}' is not an action")
     return cls
 
 
