@@ -189,14 +189,15 @@ def test_bad_input_is_counted_and_every_activation_still_answered(procs):
             [1.5] * N_TENDONS,  # clipped to 1
             [0.4] * N_TENDONS,
         ]
+        t0 = tn.node.get_clock().now().nanoseconds * 1e-9  # the controller runs on wall time here
         for k, v in enumerate(values):
             a = Activation()
-            a.header.stamp = s_to_stamp(7.0 + k * DT)
+            a.header.stamp = s_to_stamp(t0 + k * DT)
             a.activation = v
             act.publish(a)
             time.sleep(0.01)
         wait_for(lambda: len(commands) >= len(values), 20, "one command per activation")
-        assert [stamp_to_s(c.header.stamp) for c in commands] == pytest.approx([7.0 + k * DT for k in range(5)])
+        assert [stamp_to_s(c.header.stamp) for c in commands] == pytest.approx([t0 + k * DT for k in range(5)], abs=1e-6)
         v = [np.array(c.voltage) for c in commands]
         assert np.all(v[1] > 3.0) and np.all(v[2] > 3.0)  # held the last good activation
         assert np.all(v[3] > v[0] + 4.0) and np.all(v[3] <= 10.0)  # activation 1: ~10 N

@@ -272,3 +272,65 @@ def test_step_metrics_bad_input():
         step_metrics(t, t, 0.5, 1.0, 1.0)
     with pytest.raises(ValueError, match="fewer than 2"):
         step_metrics(t, t, 5.0, 0.0, 1.0)
+
+
+@pytest.mark.parametrize("bad", [[float("nan")] * N_TENDONS, [float("inf")] * N_TENDONS, [0.3] * 5])
+def test_a_stream_of_refused_activations_is_no_sign_of_life(bad):
+    c = make_controller()
+    c.set_tension(np.zeros(N_TENDONS))
+    t = 0.0
+    for _ in range(10):
+        assert c.set_activation(np.full(N_TENDONS, 0.3), t)
+        c.command(t)
+        t += DT
+    zero_at = None
+    for _ in range(30):  # 0.3 s of refused messages at the control rate
+        assert not c.set_activation(bad, t)
+        u = c.command(t)
+        if zero_at is None and not u.any():
+            zero_at = t
+        t += DT
+    # The last good activation came at 0.09 s: zero volts once 0.1 s passed without another.
+    assert zero_at is not None and zero_at - 0.09 <= 0.1 + DT + 1e-9
+    assert c.counters.watchdog_trips == 1
+    assert c.counters.refused_since_good == 30 and c.counters.activations_rejected == 30
+    assert c.set_activation(np.full(N_TENDONS, 0.3), t)
+    assert c.counters.refused_since_good == 0
+
+
+def test_stale_stamps_are_refused_and_no_sign_of_life():
+    c = make_controller()
+    c.set_tension(np.zeros(N_TENDONS))
+    assert c.set_activation(np.full(N_TENDONS, 0.3), 5.0, stamp_s=5.0)
+    assert np.all(c.command(5.0, 5.0) > 0)
+    # Stamped 0.15 s before the clock: older than the 0.1 s watchdog timeout.
+    for k in range(1, 30):
+        t = 5.0 + k * DT
+        assert not c.set_activation(np.full(N_TENDONS, 0.3), t, stamp_s=t - 0.15)
+    assert c.counters.activations_stale == 29
+    assert "old" in c.counters.last_error
+    np.testing.assert_array_equal(c.command(5.29), np.zeros(N_TENDONS))
+    # A zero stamp is unstamped, not stale.
+    assert c.set_activation(np.full(N_TENDONS, 0.3), 5.3, stamp_s=0.0)
+
+
+def _integral_after(stamps: list[float], times: list[float]) -> tuple[np.ndarray, int]:
+    c = make_controller()
+    c.set_tension(np.zeros(N_TENDONS))  # a constant error: the integral grows by ki * e * dt
+    for stamp, t in zip(stamps, times, strict=True):
+        assert c.set_activation(np.full(N_TENDONS, 0.2), t, stamp_s=stamp)
+        c.command(t, stamp)
+    return c.pi.integral_v.copy(), c.counters.stamps_unusable
+
+
+@pytest.mark.parametrize("kind", ["zero", "repeated", "backwards"])
+def test_unusable_stamps_take_the_step_from_the_clock_and_are_counted(kind):
+    times = [1.0 + k * DT for k in range(20)]
+    stamped, n_stamped = _integral_after(times, times)
+    assert n_stamped == 0
+    # Every other message repeats the stamp before it, or goes back two ticks from its own time.
+    stamps = {"zero": [0.0] * 20, "repeated": [times[k - k % 2] for k in range(20)],
+              "backwards": [t - 2 * DT * (k % 2) for k, t in enumerate(times)]}[kind]
+    unstamped, n_unusable = _integral_after(stamps, times)
+    np.testing.assert_allclose(unstamped, stamped)  # the integral still integrates
+    assert n_unusable == (20 if kind == "zero" else 10)

@@ -8,15 +8,23 @@ Lockstep contract: exactly one MotorCommand per received Activation, stamped wit
 Activation's ``header.stamp``, computed from the latest TendonState. The work per message is
 a few numpy operations on 12 values.
 
-Watchdog: when no activation arrived for ``watchdog_timeout`` seconds of node time (sim time
-under ``use_sim_time``), one MotorCommand of zero volts is published (stamped with the node's
-time) and the integrators are reset; outputs stay zero until a good activation arrives.
+Watchdog: when no *good* activation arrived for ``watchdog_timeout`` seconds of node time (sim
+time under ``use_sim_time``), one MotorCommand of zero volts is published (stamped with the
+node's time) and the integrators are reset; outputs stay zero until a good activation arrives.
+Refused activations do not count as a sign of life: a stream of them after good ones holds the
+last good activation for at most ``watchdog_timeout``, then the outputs are zero.
 
-Bad input: activations outside [0, 1] are clipped and counted; activations with NaN or the
-wrong length are refused and counted and the last good one is held (a command is still
-published, so a lockstep tick never stalls); tendon states with bad tensions or names in
-another order are refused and counted. Warnings are rate-limited; counters are logged every
-``report_period`` seconds when they changed, and at shutdown.
+Bad input: activations outside [0, 1] are clipped and counted; activations with NaN, inf or the
+wrong length, or stale (a non-zero stamp more than ``watchdog_timeout`` older than the node's
+clock), are refused and counted and the last good one is held until the watchdog trips (a
+command is still published, so a lockstep tick never stalls); tendon states with bad tensions
+or names in another order are refused and counted. Warnings are rate-limited; counters are
+logged every ``report_period`` seconds when they changed, and at shutdown.
+
+Stamps: the PI's step is the difference of the activations' stamps while they move forward (in
+lockstep, exactly one control period). An activation stamped zero (a bare ``ros2 topic pub``),
+with the stamp of the one before, or with an older one, is still used, but its step is taken
+from the node's clock; such stamps are counted and logged (rate-limited).
 
 Parameters: the PI's (see :class:`quad_hw_bridge.tension_pi.TensionPIConfig`: ``kp_v_per_n``,
 ``ki_v_per_n_s``, ``feedforward_v_per_n``, ``pretension_n``, ``max_tension_n``,
@@ -29,7 +37,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
 from dataclasses import dataclass, field
 
 from rclpy.node import Node
@@ -44,6 +51,7 @@ from quad_hw_bridge.tension_pi import ControllerCounters, TensionController, Ten
 
 _PI = TensionPIConfig()
 _WARN_THROTTLE_S = 2.0
+_STAMP_WARN_THROTTLE_S = 10.0
 
 
 def _dyn(doc: str) -> dict:
@@ -109,6 +117,7 @@ class TensionControllerNode(Node):
         self._watchdog_timer = self.create_timer(cfg.watchdog_timeout / 4.0, self._on_watchdog)
         self._report_timer = self.create_timer(cfg.report_period, self._report)
         self._reported = dataclasses.replace(self.core.counters)
+        self._stopped_cleanly = False
         self.get_logger().info(
             f"tension PI: kp {cfg.kp_v_per_n:g} V/N, ki {cfg.ki_v_per_n_s:g} V/(N s), "
             f"feed-forward {cfg.feedforward_v_per_n:.4g} V/N, tension {cfg.pretension_n:g}..{cfg.max_tension_n:g} N, "
@@ -137,22 +146,35 @@ class TensionControllerNode(Node):
 
     def _on_activation(self, msg: Activation) -> None:
         now_s = self._now_s()
-        clipped_before = self.core.counters.activations_clipped
-        if not self.core.set_activation(msg.activation, now_s):
-            self.get_logger().warning(
-                f"activation refused ({self.core.counters.activations_rejected} so far): "
-                f"{self.core.counters.last_error}; holding the last good activation",
-                throttle_duration_sec=_WARN_THROTTLE_S,
-            )
-        elif self.core.counters.activations_clipped != clipped_before:
-            self.get_logger().warning(
-                f"activation outside [0, 1] clipped ({self.core.counters.activations_clipped} messages so far)",
-                throttle_duration_sec=_WARN_THROTTLE_S,
-            )
+        c = self.core.counters
+        clipped_before, unusable_before = c.activations_clipped, c.stamps_unusable
         stamp_ns = stamp_to_ns(msg.header.stamp)
+        accepted = self.core.set_activation(msg.activation, now_s, stamp_ns * 1e-9)
+        if not accepted:
+            held = "zero volts" if self.core.tripped else "holding the last good activation until the watchdog trips"
+            self.get_logger().warning(
+                f"activation refused ({c.activations_rejected} so far, {c.refused_since_good} since the last "
+                f"good one): {c.last_error}; {held}",
+                throttle_duration_sec=_WARN_THROTTLE_S,
+            )
+        elif c.activations_clipped != clipped_before:
+            self.get_logger().warning(
+                f"activation outside [0, 1] clipped ({c.activations_clipped} messages so far)",
+                throttle_duration_sec=_WARN_THROTTLE_S,
+            )
         if stamp_ns > self._tension_stamp_ns:
-            self.core.counters.tensions_late += 1
-        voltage = self.core.command(now_s, stamp_ns * 1e-9)
+            c.tensions_late += 1
+        trips_before = c.watchdog_trips
+        # A refused message steps the PI on the node's clock: its stamp is not to be trusted.
+        voltage = self.core.command(now_s, stamp_ns * 1e-9 if accepted else None)
+        if c.stamps_unusable != unusable_before:
+            self.get_logger().warning(
+                f"activation stamped {stamp_ns * 1e-9:.3f} s (zero, repeated or going backwards; "
+                f"{c.stamps_unusable} so far): the PI's step is taken from the node's clock",
+                throttle_duration_sec=_STAMP_WARN_THROTTLE_S,
+            )
+        if c.watchdog_trips != trips_before:
+            self._log_trip()
         out = self._cmd_msg  # one message, refilled every tick (publish copies it out)
         out.header.stamp = msg.header.stamp
         out.header.frame_id = msg.header.frame_id
@@ -165,10 +187,15 @@ class TensionControllerNode(Node):
             out.header.stamp = self.get_clock().now().to_msg()
             out.voltage = [0.0] * len(TENDON_NAMES)
             self._pub.publish(out)
-            self.get_logger().warning(
-                f"no activation for {self.core.watchdog_timeout_s:g} s: motor commands set to 0 V "
-                f"(trip #{self.core.counters.watchdog_trips})"
-            )
+            self._log_trip()
+
+    def _log_trip(self) -> None:
+        c = self.core.counters
+        refused = f", {c.refused_since_good} refused since the last good one" if c.refused_since_good else ""
+        self.get_logger().warning(
+            f"no good activation for {self.core.watchdog_timeout_s:g} s{refused}: motor commands set to 0 V "
+            f"(trip #{c.watchdog_trips})"
+        )
 
     def _reconfigure(self, cfg: TensionControllerConfig) -> None:
         self.core.pi.set_config(cfg.pi_config())
@@ -182,30 +209,31 @@ class TensionControllerNode(Node):
     def _counters_line(self) -> str:
         c: ControllerCounters = self.core.counters
         return (f"counters: {c.commands} commands, {c.activations_clipped} activations clipped, "
-                f"{c.activations_rejected} refused, {c.tensions_rejected} tendon states refused, "
+                f"{c.activations_rejected} refused ({c.activations_stale} stale), "
+                f"{c.stamps_unusable} stepped on the node clock, {c.tensions_rejected} tendon states refused, "
                 f"{c.watchdog_trips} watchdog trips, {c.tensions_late} answered with an older tension")
 
     def _report(self) -> None:
         c = self.core.counters
-        keys = ("activations_clipped", "activations_rejected", "tensions_rejected", "watchdog_trips")
+        keys = ("activations_clipped", "activations_rejected", "stamps_unusable", "tensions_rejected",
+                "watchdog_trips")
         if any(getattr(c, k) != getattr(self._reported, k) for k in keys):
             self.get_logger().info(self._counters_line())
             self._reported = dataclasses.replace(c)
 
-    def close(self) -> None:
-        """Log the counters and, if the graph is still up, publish zero volts once.
-
-        After a SIGINT rclpy has already shut the context down, so nothing can be published;
-        the driver then zeroes the motors on its own command timeout.
-        """
-        if not self.context.ok():
-            print(f"[tension_controller] {self._counters_line()}", file=sys.stderr)
-            return
-        self.get_logger().info(self._counters_line())
+    def before_shutdown(self) -> None:
+        """On SIGINT or SIGTERM, with the graph still up: publish zero volts once, log the counters."""
         out = MotorCommand()
         out.header.stamp = self.get_clock().now().to_msg()
         out.voltage = [0.0] * len(TENDON_NAMES)
         self._pub.publish(out)
+        self.get_logger().info(f"stopping, motor commands set to 0 V; {self._counters_line()}")
+        self._stopped_cleanly = True
+
+    def close(self) -> None:
+        """Log the counters if :meth:`before_shutdown` did not (the context went down first)."""
+        if not self._stopped_cleanly:
+            self.get_logger().info(self._counters_line())
 
 
 def _executor():

@@ -34,9 +34,13 @@ does not grow while the output is saturated in the direction the error pushes, a
 contribution never exceeds the amplifier's span.
 
 :class:`TensionController` adds the bookkeeping a node needs: input checks (out-of-range
-activations clipped and counted; NaN or wrong length rejected and counted, the last good value
-held), and the watchdog (no activation for ``watchdog_timeout_s`` -> zero volts, integrators
-reset). Times are whatever clock the caller uses (sim time in simulation), in seconds.
+activations clipped and counted; NaN, infinite, wrong length or stale ones refused and counted,
+the last good value held), the watchdog (no *good* activation for ``watchdog_timeout_s`` -> zero
+volts, integrators reset: a commander that sends only refused messages is not alive), and the
+stamp rule for the PI's step: dt is the difference of the activations' stamps while they move
+forward, and the difference of the caller's clock otherwise (a stamp that is zero, repeated or
+going backwards, counted). Times are whatever clock the caller uses (sim time in simulation),
+in seconds.
 """
 from __future__ import annotations
 
@@ -221,7 +225,14 @@ class ControllerCounters:
     activations_clipped: int = 0
     """Activation messages with at least one value outside [0, 1] (clipped, then used)."""
     activations_rejected: int = 0
-    """Activation messages refused (NaN, infinite, wrong length); the last good one held."""
+    """Activation messages refused (NaN, infinite, wrong length, stale); the last good one held."""
+    activations_stale: int = 0
+    """Of those, the ones refused for a stamp older than the watchdog timeout."""
+    refused_since_good: int = 0
+    """Activations refused since the last good one (0 while good ones arrive)."""
+    stamps_unusable: int = 0
+    """Accepted activations whose stamp was zero, repeated or going backwards: their PI step
+    was taken from the caller's clock instead."""
     tensions_rejected: int = 0
     """Tension measurements refused; the last good one held."""
     watchdog_trips: int = 0
@@ -258,7 +269,9 @@ class TensionController:
         self.activation: np.ndarray | None = None
         self.tension_n: np.ndarray | None = None
         self._last_activation_s: float | None = None
-        self._last_step_s: float | None = None
+        self._last_now_s: float | None = None  # caller's clock at the last step
+        self._last_stamp_s: float | None = None  # newest non-zero stamp seen since the last (re)start
+        self._stamp_chain = False  # the last step had a usable stamp
         self.tripped = True  # no activation yet: outputs are zero
 
     def set_tension(self, tension: np.ndarray | list[float]) -> bool:
@@ -271,57 +284,85 @@ class TensionController:
             return False
         return True
 
-    def set_activation(self, activation: np.ndarray | list[float], now_s: float) -> bool:
-        """Take an activation command received at ``now_s``.
+    def set_activation(self, activation: np.ndarray | list[float], now_s: float,
+                       stamp_s: float | None = None) -> bool:
+        """Take an activation command received at ``now_s``, stamped ``stamp_s`` (optional).
 
         Values outside [0, 1] are clipped (the message is counted once). A message with NaN,
-        infinite values or the wrong length is refused and counted, and the last good
-        activation is held; it still counts as a sign of life for the watchdog, since the
-        commander is alive, only wrong.
+        infinite values or the wrong length, or with a non-zero stamp older than the watchdog
+        timeout (stale), is refused and counted, and the last good activation is held until
+        the watchdog trips: a refused message is no sign of life. A zero stamp is "unstamped"
+        (a bare ``ros2 topic pub``), not stale.
 
         Returns:
             True if the activation was accepted (possibly clipped), False if refused.
         """
-        self._last_activation_s = now_s
+        c = self.counters
+        if stamp_s is not None and stamp_s > 0 and now_s - stamp_s > self.watchdog_timeout_s:
+            c.activations_rejected += 1
+            c.activations_stale += 1
+            c.refused_since_good += 1
+            c.last_error = (f"activation stamped {stamp_s:.3f} s is {now_s - stamp_s:.3f} s old "
+                            f"(more than watchdog_timeout {self.watchdog_timeout_s:g} s)")
+            return False
         try:
             a = finite_array(activation, self.n, "activation")
         except BadArrayError as exc:
-            self.counters.activations_rejected += 1
-            self.counters.last_error = str(exc)
+            c.activations_rejected += 1
+            c.refused_since_good += 1
+            c.last_error = str(exc)
             return False
         if a.min() < 0.0 or a.max() > 1.0:
-            self.counters.activations_clipped += 1
+            c.activations_clipped += 1
             np.clip(a, 0.0, 1.0, out=a)
         self.activation = a
+        self._last_activation_s = now_s
+        c.refused_since_good = 0
         return True
 
     def stale(self, now_s: float) -> bool:
-        """True if no activation arrived within the watchdog timeout before ``now_s``."""
+        """True if no good activation arrived within the watchdog timeout before ``now_s``."""
         return self._last_activation_s is None or now_s - self._last_activation_s > self.watchdog_timeout_s
 
     def command(self, now_s: float, step_s: float | None = None) -> np.ndarray:
         """The voltages (V) to apply: the PI output, or zeros if the watchdog tripped.
 
         Args:
-            now_s: the time the watchdog compares with the last activation's arrival.
-            step_s: the time of this control step, whose differences give the PI's dt
-                (the activation's stamp); ``now_s`` if None.
+            now_s: the caller's clock: the watchdog compares it with the last good activation's
+                arrival, and its differences give the PI's dt when ``step_s`` cannot.
+            step_s: the stamp of this control step (the activation's): while stamps move
+                forward, their differences give the PI's dt. A stamp that is zero, repeated or
+                going backwards is counted (``stamps_unusable``) and the step taken from
+                ``now_s`` instead. None: the step is taken from ``now_s``, uncounted.
 
         Without a good activation yet, or after the watchdog tripped, the output is zero and
         the integrators are reset; only a good activation received after the trip restarts
-        the outputs, so a restarted commander starts from a clean state.
+        the outputs, so a restarted commander starts from a clean state. The first step after
+        a (re)start, or after the clock went back, is ``nominal_dt_s`` long.
         """
         self.counters.commands += 1
         if self.activation is None or self.stale(now_s):
             self._trip()
             return np.zeros(self.n)
-        step = now_s if step_s is None else step_s
-        if self.tripped or self._last_step_s is None or step < self._last_step_s:
-            dt = self.nominal_dt_s  # a (re)start, or the clock jumped back (a reset)
+        usable = False
+        prev_stamp_s = self._last_stamp_s
+        if step_s is not None:
+            usable = step_s > 0 and (self._last_stamp_s is None or step_s > self._last_stamp_s)
+            if not usable:
+                self.counters.stamps_unusable += 1
+            if step_s > 0:
+                self._last_stamp_s = step_s  # a stamp going back starts a new stream from there
+        if self.tripped or self._last_now_s is None:
+            dt = self.nominal_dt_s  # a (re)start
+        elif usable and self._stamp_chain:
+            dt = step_s - prev_stamp_s
+        elif now_s < self._last_now_s:
+            dt = self.nominal_dt_s  # the clock jumped back (a restarted simulation)
         else:
-            dt = step - self._last_step_s
+            dt = now_s - self._last_now_s
+        self._stamp_chain = usable
         self.tripped = False
-        self._last_step_s = step
+        self._last_now_s = now_s
         return self.pi.step(self.activation, self.tension_n, dt)
 
     def watchdog(self, now_s: float) -> bool:
@@ -337,7 +378,9 @@ class TensionController:
         self.tripped = True
         self.pi.reset()
         self.activation = None  # only a fresh good activation restarts the outputs
-        self._last_step_s = None
+        self._last_now_s = None
+        self._last_stamp_s = None
+        self._stamp_chain = False
 
 
 @dataclass(frozen=True)
