@@ -29,6 +29,7 @@ setup(
             "g2p_train_offline = g2p_learner.offline_train:main",
             "report = g2p_learner.report:main",
             "g2p_stack = g2p_learner.stack_node:main",
+            "sweep = g2p_learner.sweep:main",
             "visualizer = g2p_learner.visualizer_node:main",
         ],
     },

@@ -1,0 +1,494 @@
+"""A sweep's SPEC: the axes it crosses, checked before anything runs, and the cells they give.
+
+A SPEC is a YAML mapping (see docs/sweeps.md for every field)::
+
+    seeds: [1, 2]                         # or {start: 1, stop: 11}
+    curriculum: {babble_s: 10, trials: 1, trial_s: 4}
+    plant: {}                             # fixed plant settings (PlantConfig names)
+    task: {kind: trot}                    # fixed task settings (make_task arguments)
+    learner: {}                           # fixed learner settings (NAME: VALUE, as pipeline --set)
+    axes:                                 # each entry: a list of values to cross
+      plant.mass_scale: [1.0, 1.3]
+    sampling: grid                        # or {random: 20, seed: 0}
+    report: {by: plant.mass_scale, threshold: {trial: 1, rmse_deg: 45}}
+
+Each cell is one seed with one value of every axis. Its settings (explicit values only, the
+curriculum filled in) are hashed to the cell's key, so a second run of a SPEC, or a changed
+SPEC, finds the cells it already has. Names and types are checked here, against the learner's,
+the plant's and the task's own settings; a value those refuse when the cell builds them (a
+plant setting out of its range, a task beyond the joint limits) fails that cell only.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import inspect
+import itertools
+import json
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+GROUPS = ("curriculum", "plant", "task", "learner")
+TOP_KEYS = ("seeds", *GROUPS, "axes", "sampling", "report", "name")
+CURRICULUM_DEFAULTS: dict[str, Any] = {"babble_s": 300.0, "trials": 15, "trial_s": 20.0, "idle_before_s": 0.0}
+# Plant fields a SPEC may not set: the seed comes from `seeds`, the sample period from the learner's rate.
+PLANT_RESERVED = ("seed", "sample_period_s")
+DISTRIBUTIONS = ("uniform", "log_uniform", "int_uniform")
+MAX_CELLS = 1_000_000
+
+
+class SpecError(ValueError):
+    """A SPEC that cannot run; the message names the bad field."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    """One curriculum of a sweep: a seed and the settings of every group."""
+
+    key: str
+    settings: dict[str, Any]  # {"seed", "curriculum", "plant", "task", "learner"}
+
+    def label(self, names: Sequence[str]) -> str:
+        """``seed=1 plant.mass_scale=1.3``: the seed and the given axis values."""
+        parts = [f"seed={self.settings['seed']}"]
+        parts += [f"{n}={_short(axis_value(self.settings, n))}" for n in names if n != "seed"]
+        return " ".join(parts)
+
+
+@dataclasses.dataclass(frozen=True)
+class Spec:
+    """A checked SPEC."""
+
+    seeds: tuple[int, ...]
+    fixed: dict[str, dict[str, Any]]
+    axes: dict[str, list[Any]]
+    sampling: str
+    samples: int
+    sample_seed: int
+    report_by: str
+    threshold_trial: int
+    threshold_deg: float
+    name: str = ""
+
+    def axis_names(self) -> list[str]:
+        """The axes that vary, seed first."""
+        return ["seed", *self.axes]
+
+
+# ----------------------------------------------------------------- settings of each group
+def _text(value: Any) -> str:
+    """A SPEC value as the text of a ``NAME=VALUE`` learner setting."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, list | tuple):
+        return ",".join(_text(v) for v in value)
+    return str(value)
+
+
+def learner_config(seed: int, settings: Mapping[str, Any]):
+    """The learner's settings from NAME: VALUE pairs, through the learner's own ``--set`` parser.
+
+    Args:
+        seed: the cell's seed (the learner's ``seed``).
+        settings: learner setting names (as ``python -m g2p_learner.pipeline --set NAME=VALUE``
+            takes them) to values; a ``preset`` entry, where the learner has presets, is
+            applied first and the other entries override it.
+
+    Returns:
+        The learner's configuration (``g2p_learner.session.LearnerConfig``).
+
+    Raises:
+        SpecError: on an unknown name or a value of the wrong type.
+    """
+    from g2p_learner import pipeline
+    from g2p_learner.session import LearnerConfig
+
+    items = dict(settings)
+    preset = items.pop("preset", None)
+    base = LearnerConfig(seed=seed)
+    pairs = [f"{name}={_text(value)}" for name, value in items.items()]
+    if preset is not None:
+        if not hasattr(base, "preset"):
+            raise SpecError("learner.preset: this learner has no presets")
+        pairs.insert(0, f"preset={_text(preset)}")
+    try:
+        return pipeline._apply(base, pairs)
+    except SystemExit as exc:  # the --set parser's way of refusing a name
+        raise SpecError(f"learner: {exc}") from None
+    except (TypeError, ValueError) as exc:
+        raise SpecError(f"learner: {exc}") from None
+
+
+def _plant_fields() -> dict[str, Any]:
+    from quad_sim_driver.plant import PlantConfig
+
+    base = PlantConfig()
+    return {f.name: getattr(base, f.name) for f in dataclasses.fields(PlantConfig) if f.name not in PLANT_RESERVED}
+
+
+def plant_config(seed: int, settings: Mapping[str, Any]):
+    """The plant's settings (``quad_sim_driver.plant.PlantConfig``) from NAME: VALUE pairs.
+
+    A single number for a per-motor field (``motor_strength``) applies to every motor.
+    Ranges are checked when the plant is built, not here.
+
+    Raises:
+        SpecError: on an unknown or reserved name or a value of the wrong type.
+    """
+    from quad_sim_driver.plant import PlantConfig
+
+    fields = _plant_fields()
+    changes = {}
+    for name, value in settings.items():
+        if name not in fields:
+            hint = " (set by `seeds`)" if name == "seed" else ""
+            raise SpecError(f"plant.{name}: unknown plant setting{hint}; known: {', '.join(fields)}")
+        changes[name] = _as_type(fields[name], value, f"plant.{name}")
+    return dataclasses.replace(PlantConfig(seed=seed), **changes)
+
+
+def _task_params() -> dict[str, Any]:
+    from trajectory_gen.tasks import make_task
+
+    sig = inspect.signature(make_task)
+    return {n: p.default for n, p in sig.parameters.items() if n not in ("kind", "limits")}
+
+
+def task_kwargs(settings: Mapping[str, Any]) -> tuple[str, dict[str, Any]]:
+    """``(kind, make_task keyword arguments)`` from the task settings; kind defaults to trot.
+
+    Raises:
+        SpecError: on an unknown kind or name or a value of the wrong type.
+    """
+    from trajectory_gen.tasks import TASK_KINDS
+
+    items = dict(settings)
+    kind = items.pop("kind", "trot")
+    if kind not in TASK_KINDS:
+        raise SpecError(f"task.kind: {kind!r} is not a task; choose one of {', '.join(TASK_KINDS)}")
+    params = _task_params()
+    kwargs = {}
+    for name, value in items.items():
+        if name not in params:
+            raise SpecError(f"task.{name}: unknown task setting; known: kind, {', '.join(params)}")
+        kwargs[name] = _as_type(params[name], value, f"task.{name}")
+    return kind, kwargs
+
+
+def _as_type(template: Any, value: Any, where: str) -> Any:
+    """``value`` as the type of ``template`` (bool, int, float, str or a sequence of floats)."""
+    if isinstance(template, bool):
+        if not isinstance(value, bool):
+            raise SpecError(f"{where}: expected true or false, got {value!r}")
+        return value
+    if isinstance(template, list | tuple):
+        vals = list(value) if isinstance(value, list | tuple) else [value]
+        if not all(_is_number(v) for v in vals):
+            raise SpecError(f"{where}: expected a number or a list of numbers, got {value!r}")
+        vals = [float(v) for v in vals]
+        return tuple(vals * len(template)) if len(vals) == 1 and len(template) > 1 else tuple(vals)
+    if isinstance(template, int):
+        if not (_is_number(value) and float(value).is_integer()):
+            raise SpecError(f"{where}: expected an integer, got {value!r}")
+        return int(value)
+    if isinstance(template, float):
+        if not _is_number(value):
+            raise SpecError(f"{where}: expected a number, got {value!r}")
+        return float(value)
+    if isinstance(template, str):
+        if not isinstance(value, str):
+            raise SpecError(f"{where}: expected text, got {value!r}")
+        return value
+    return value
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(float(v))
+
+
+def curriculum(settings: Mapping[str, Any]) -> dict[str, Any]:
+    """The curriculum with its defaults filled in, checked.
+
+    Raises:
+        SpecError: on an unknown name or a value out of its range.
+    """
+    out = dict(CURRICULUM_DEFAULTS)
+    for name, value in settings.items():
+        if name not in CURRICULUM_DEFAULTS:
+            raise SpecError(f"curriculum.{name}: unknown; known: {', '.join(CURRICULUM_DEFAULTS)}")
+        out[name] = _as_type(CURRICULUM_DEFAULTS[name], value, f"curriculum.{name}")
+    if not 0.0 < out["babble_s"] <= 36_000.0:
+        raise SpecError(f"curriculum.babble_s: must be in (0, 36000] s, got {out['babble_s']}")
+    if not 1 <= out["trials"] <= 1000:
+        raise SpecError(f"curriculum.trials: must be in 1..1000, got {out['trials']}")
+    if not 0.0 < out["trial_s"] <= 3600.0:
+        raise SpecError(f"curriculum.trial_s: must be in (0, 3600] s, got {out['trial_s']}")
+    if not 0.0 <= out["idle_before_s"] <= 3600.0:
+        raise SpecError(f"curriculum.idle_before_s: must be in 0..3600 s, got {out['idle_before_s']}")
+    return out
+
+
+def check_cell_settings(settings: Mapping[str, Any]) -> None:
+    """Check the names and types of one cell's settings (raises SpecError naming the field)."""
+    seed = settings["seed"]
+    curriculum(settings["curriculum"])
+    plant_config(seed, settings["plant"])
+    task_kwargs(settings["task"])
+    learner_config(seed, settings["learner"])
+
+
+# ----------------------------------------------------------------------- the SPEC itself
+def _seeds(raw: Any) -> tuple[int, ...]:
+    if isinstance(raw, Mapping):
+        unknown = set(raw) - {"start", "stop", "step"}
+        if unknown or "stop" not in raw:
+            raise SpecError(f"seeds: a range is {{start, stop[, step]}} (stop excluded), got {dict(raw)}")
+        try:
+            seeds = list(range(int(raw.get("start", 0)), int(raw["stop"]), int(raw.get("step", 1))))
+        except (TypeError, ValueError) as exc:
+            raise SpecError(f"seeds: {exc}") from None
+    elif isinstance(raw, list):
+        seeds = raw
+    elif isinstance(raw, int) and not isinstance(raw, bool):
+        seeds = [raw]
+    else:
+        raise SpecError(f"seeds: expected a list of integers or {{start, stop}}, got {raw!r}")
+    if not seeds:
+        raise SpecError("seeds: no seed")
+    for s in seeds:
+        if not isinstance(s, int) or isinstance(s, bool) or not 0 <= s < 2**31:
+            raise SpecError(f"seeds: {s!r} is not an integer in 0..2^31-1")
+    if len(set(seeds)) != len(seeds):
+        raise SpecError("seeds: a seed is listed twice")
+    return tuple(seeds)
+
+
+def _group(raw: Mapping, name: str) -> dict[str, Any]:
+    value = raw.get(name, {}) or {}
+    if not isinstance(value, Mapping):
+        raise SpecError(f"{name}: expected a mapping of settings, got {value!r}")
+    for k in value:
+        if not isinstance(k, str):
+            raise SpecError(f"{name}: setting names are text, got {k!r}")
+    return dict(value)
+
+
+def _axes(raw: Any, random: bool) -> dict[str, list[Any]]:
+    if raw is None:
+        return {}
+    if not isinstance(raw, Mapping):
+        raise SpecError(f"axes: expected a mapping of GROUP.NAME (or GROUP) to a list of values, got {raw!r}")
+    axes = {}
+    for name, values in raw.items():
+        group, _, setting = str(name).partition(".")
+        if group not in GROUPS:
+            raise SpecError(f"axes.{name}: an axis is GROUP.NAME or GROUP, GROUP one of {', '.join(GROUPS)}")
+        if isinstance(values, Mapping) and len(values) == 1 and next(iter(values)) in DISTRIBUTIONS:
+            if not random:
+                raise SpecError(f"axes.{name}: a distribution ({next(iter(values))}) needs random sampling")
+            lo_hi = next(iter(values.values()))
+            if (not isinstance(lo_hi, list) or len(lo_hi) != 2 or not all(_is_number(v) for v in lo_hi)
+                    or lo_hi[0] > lo_hi[1]):
+                raise SpecError(f"axes.{name}: a distribution takes [low, high], got {lo_hi!r}")
+            if next(iter(values)) == "log_uniform" and lo_hi[0] <= 0:
+                raise SpecError(f"axes.{name}: log_uniform needs low > 0")
+            axes[name] = values
+            continue
+        if not isinstance(values, list) or not values:
+            raise SpecError(f"axes.{name}: expected a non-empty list of values, got {values!r}")
+        if not setting:
+            for v in values:
+                if not isinstance(v, Mapping):
+                    raise SpecError(f"axes.{name}: each value of a whole-group axis is a mapping of settings")
+        if len({_canonical(v) for v in values}) != len(values):
+            raise SpecError(f"axes.{name}: a value is listed twice")
+        axes[name] = list(values)
+    return axes
+
+
+def _sampling(raw: Any) -> tuple[str, int, int]:
+    if raw is None or raw == "grid":
+        return "grid", 0, 0
+    if isinstance(raw, Mapping) and set(raw) <= {"random", "seed"} and "random" in raw:
+        n, seed = raw["random"], raw.get("seed", 0)
+        if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+            raise SpecError(f"sampling.random: expected a count >= 1, got {n!r}")
+        if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+            raise SpecError(f"sampling.seed: expected an integer >= 0, got {seed!r}")
+        return "random", n, seed
+    raise SpecError(f"sampling: expected grid or {{random: COUNT, seed: S}}, got {raw!r}")
+
+
+def _report(raw: Any, axes: Mapping[str, Any], trials: int) -> tuple[str, int, float]:
+    raw = raw or {}
+    if not isinstance(raw, Mapping) or set(raw) - {"by", "threshold"}:
+        raise SpecError(f"report: expected {{by: AXIS, threshold: {{trial: K, rmse_deg: X}}}}, got {raw!r}")
+    by = raw.get("by", next(iter(axes), "seed"))
+    if by != "seed" and by not in axes:
+        raise SpecError(f"report.by: {by!r} is not an axis of this SPEC; axes: {', '.join(['seed', *axes])}")
+    th = raw.get("threshold", {}) or {}
+    if not isinstance(th, Mapping) or set(th) - {"trial", "rmse_deg"}:
+        raise SpecError(f"report.threshold: expected {{trial: K, rmse_deg: X}}, got {th!r}")
+    trial = th.get("trial", trials)
+    deg = th.get("rmse_deg", 1.5)
+    if not isinstance(trial, int) or isinstance(trial, bool) or trial < 1:
+        raise SpecError(f"report.threshold.trial: expected a trial number >= 1, got {trial!r}")
+    if not _is_number(deg) or deg <= 0:
+        raise SpecError(f"report.threshold.rmse_deg: expected a positive number, got {deg!r}")
+    return by, trial, float(deg)
+
+
+def parse_spec(raw: Any) -> Spec:
+    """Check a SPEC (the parsed YAML) and every cell's names and types.
+
+    Raises:
+        SpecError: naming the first bad field.
+    """
+    if not isinstance(raw, Mapping):
+        raise SpecError(f"the SPEC must be a mapping with at least `seeds`, got {type(raw).__name__}")
+    unknown = [k for k in raw if k not in TOP_KEYS]
+    if unknown:
+        raise SpecError(f"{unknown[0]}: unknown field; a SPEC has {', '.join(TOP_KEYS)}")
+    if "seeds" not in raw:
+        raise SpecError("seeds: missing (a list of integers or {start, stop})")
+    seeds = _seeds(raw["seeds"])
+    fixed = {g: _group(raw, g) for g in GROUPS}
+    sampling, samples, sample_seed = _sampling(raw.get("sampling"))
+    axes = _axes(raw.get("axes"), sampling == "random")
+    for name in axes:
+        group, _, setting = name.partition(".")
+        if setting and setting in fixed[group]:
+            raise SpecError(f"axes.{name}: also set as a fixed value in `{group}`; keep one")
+    name = raw.get("name", "")
+    if not isinstance(name, str):
+        raise SpecError(f"name: expected text, got {name!r}")
+    trials = curriculum(fixed["curriculum"])["trials"]
+    by, trial, deg = _report(raw.get("report"), axes, trials)
+    spec = Spec(seeds, fixed, axes, sampling, samples, sample_seed, by, trial, deg, name)
+    points = list(_points(spec))
+    if len(points) * len(seeds) > MAX_CELLS:
+        raise SpecError(f"axes: {len(points) * len(seeds)} cells, more than {MAX_CELLS}")
+    # Names and types: once per distinct value of each axis (each value alone beside the fixed
+    # settings names the axis that is wrong), then every point (mixed whole-group values).
+    for axis, values in spec.axes.items():
+        if isinstance(values, Mapping):
+            continue
+        for v in values:
+            try:
+                check_cell_settings(_settings(spec, spec.seeds[0], {axis: v}))
+            except SpecError as exc:
+                raise SpecError(f"axes.{axis}: value {v!r}: {exc}") from None
+    seen = set()
+    for point in points:
+        s = _settings(spec, spec.seeds[0], point)
+        c = _canonical(s)
+        if c not in seen:
+            seen.add(c)
+            check_cell_settings(s)
+    return spec
+
+
+def load_spec(path: str | Path) -> Spec:
+    """Read and check a SPEC file.
+
+    Raises:
+        SpecError: if the file is missing, is not YAML, or has a bad field.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise SpecError(f"cannot read the SPEC {p}: {exc.strerror}") from None
+    try:
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise SpecError(f"the SPEC {p} is not valid YAML: {exc}") from None
+    return parse_spec(raw)
+
+
+# --------------------------------------------------------------------------------- cells
+def _canonical(value: Any) -> str:
+    return json.dumps(value, sort_keys=True, separators=(",", ":"))
+
+
+def cell_key(settings: Mapping[str, Any]) -> str:
+    """The hash of a cell's settings (16 hex digits); the same settings give the same key."""
+    return hashlib.sha256(_canonical(settings).encode()).hexdigest()[:16]
+
+
+def _settings(spec: Spec, seed: int, point: Mapping[str, Any]) -> dict[str, Any]:
+    groups = {g: dict(spec.fixed[g]) for g in GROUPS}
+    for axis, value in point.items():
+        group, _, setting = axis.partition(".")
+        if setting:
+            groups[group][setting] = value
+        else:
+            groups[group].update(value)
+    groups["curriculum"] = curriculum(groups["curriculum"])
+    return {"seed": seed, **groups}
+
+
+def _draw(rng: np.random.Generator, values: Any) -> Any:
+    if isinstance(values, Mapping):
+        (dist, (lo, hi)), = values.items()
+        if dist == "uniform":
+            return float(rng.uniform(lo, hi))
+        if dist == "log_uniform":
+            return float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+        return int(rng.integers(int(lo), int(hi) + 1))
+    return values[int(rng.integers(len(values)))]
+
+
+def _points(spec: Spec):
+    """The axis values of each cell but the seed: the grid, or the random draws."""
+    names = list(spec.axes)
+    if spec.sampling == "grid":
+        for combo in itertools.product(*(spec.axes[n] for n in names)):
+            yield dict(zip(names, combo, strict=True))
+        return
+    rng = np.random.default_rng(spec.sample_seed)
+    for _ in range(spec.samples):
+        yield {n: _draw(rng, spec.axes[n]) for n in names}
+
+
+def cells(spec: Spec) -> list[Cell]:
+    """Every cell of the SPEC, each point crossed with every seed (seeds innermost), no duplicates."""
+    out, seen = [], set()
+    for point in _points(spec):
+        for seed in spec.seeds:
+            s = _settings(spec, seed, point)
+            key = cell_key(s)
+            if key not in seen:
+                seen.add(key)
+                out.append(Cell(key, s))
+    return out
+
+
+def axis_value(settings: Mapping[str, Any], axis: str) -> Any:
+    """The value of ``axis`` (``seed``, ``GROUP.NAME`` or ``GROUP``) in a cell's settings; None if unset."""
+    if axis == "seed":
+        return settings["seed"]
+    group, _, name = axis.partition(".")
+    if not name:
+        return settings.get(group, {})
+    return settings.get(group, {}).get(name)
+
+
+def _short(value: Any) -> str:
+    if isinstance(value, Mapping):
+        return "{" + ",".join(f"{k}:{_short(v)}" for k, v in value.items()) + "}" if value else "{}"
+    if isinstance(value, float):
+        return f"{value:g}"
+    if isinstance(value, list | tuple):
+        return "[" + ",".join(_short(v) for v in value) + "]"
+    return str(value)
+
+
+def value_text(value: Any) -> str:
+    """An axis value as it appears in tables and legends."""
+    return "default" if value is None else _short(value)
