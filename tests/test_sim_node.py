@@ -1,6 +1,7 @@
 """The sim_driver node over real ROS 2: topics, lockstep, watchdog, bad input, parameters, services."""
 from __future__ import annotations
 
+import itertools
 import math
 import sys
 import threading
@@ -346,3 +347,54 @@ def test_bad_start_parameters_exit_with_reason(procs, params, words):
     driver.wait(60)
     assert driver.returncode == 2
     assert words in procs.output(driver)
+
+
+# Phases of a command stream, in sim seconds from the first tick seen: (start, kind). A bad phase
+# sends only refused commands after good ones; the watchdog must zero the motors within 0.1 s.
+_PHASES = ((0.0, "good"), (0.3, "nan"), (0.6, "good"), (0.8, "wrong_length"), (1.1, "good"), (1.3, "stale"),
+           (1.6, "good"))
+_END_S = 1.8
+
+
+def _phase(t_s: float) -> tuple[float, str]:
+    return [p for p in _PHASES if t_s >= p[0]][-1]
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_streams_of_refused_commands_drive_the_motors_to_zero(procs, harness_factory, mode):
+    t0: list[int] = []
+    stale_ns = TICK_NS if mode == "lockstep" else 500_000_000  # before the awaited tick / older than 0.1 s
+    # The watchdog counts from the last good command's arrival: in realtime that is late by the
+    # graph's latency (tens of ms on a loaded machine).
+    margin_s = 0.02 if mode == "lockstep" else 0.08
+
+    def policy(stamp_ns: int):
+        if not t0:
+            t0.append(stamp_ns)
+        start, kind = _phase((stamp_ns - t0[0]) / NS_PER_S)
+        if kind == "nan":
+            return [math.nan] * 12
+        if kind == "wrong_length":
+            return [4.0] * 7
+        if kind == "stale":
+            h.send(max(stamp_ns - stale_ns, 1), [9.0] * 12)
+            return None
+        return [2.0 + start] * 12  # a level of its own for each good phase
+
+    h = harness_factory(policy=policy)
+    proc = start_driver(procs, clock_mode=mode, lockstep_timeout=0.02, diagnostics_period=0.2)
+    wait_for(lambda: t0 and max(h.stamps(), default=0) - t0[0] >= _END_S * NS_PER_S, 90, f"{_END_S} s of ticks")
+    with h.lock:
+        tendons = {(t - t0[0]) / NS_PER_S: np.array(m.command) for t, m in h.tendons.items() if t >= t0[0]}
+    for (start, kind), (end, _) in itertools.pairwise(_PHASES):
+        if kind == "good":
+            continue
+        held = [v for t, v in tendons.items() if start + 0.02 <= t <= start + 0.08]
+        zero = [v for t, v in tendons.items() if start + 0.1 + margin_s <= t < end]
+        assert held and all(v.min() > 1.0 for v in held), f"{kind}: the last good command holds for a while"
+        assert zero and all(not v.any() for v in zero), f"{kind}: motors not at 0 V within the watchdog period"
+    wait_for(lambda: h.counter("watchdog_trips") == 3 and h.counter("rejected_commands") >= 40
+             and h.counter("stale_commands") >= 20, 10, "three trips and the refusals counted")
+    procs.stop(proc)
+    out = procs.output(proc)
+    assert "refused or stale since the last good one: motors off" in out

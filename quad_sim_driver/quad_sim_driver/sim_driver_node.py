@@ -17,9 +17,12 @@ Clock modes (parameter ``clock_mode``, fixed at start):
   arrive.
 
 Safety as on the hardware: malformed commands (wrong length, NaN, inf) are rejected and
-counted, the last good one held; after ``watchdog_timeout`` of sim time without a good
-command the motors drop to zero; a diverging simulation is reset, logged as an error and
-never published. Services: ``/quad/reset`` (std_srvs/Trigger), ``/quad/pause``
+counted, the last good one held; so are stale ones (lockstep: stamped before the awaited tick;
+realtime: a non-zero stamp more than ``watchdog_timeout`` behind the sim time; a zero stamp is
+an unstamped command and taken). Only good commands feed the watchdog: after
+``watchdog_timeout`` of sim time without one the motors drop to zero, however many refused
+commands came meanwhile (the warning says how many). A diverging simulation is reset, logged
+as an error and never published. Services: ``/quad/reset`` (std_srvs/Trigger), ``/quad/pause``
 (std_srvs/SetBool), ``/quad/step`` (std_srvs/Trigger, one tick while paused). Counters are
 published on ``/diagnostics``.
 """
@@ -178,6 +181,7 @@ class SimDriverNode(Node):
         self._published_wall = time.monotonic()
         self._last_cmd_ns = 0
         self._driven = False  # motors got a command since start or the last watchdog trip
+        self._refused_since_good = 0  # commands refused or stale since the last good one
         self._counts = dict.fromkeys(
             ("ticks", "commands", "stale_commands", "future_commands", "rejected_commands", "lockstep_timeouts",
              "watchdog_trips", "physics_resets", "missed_deadlines"), 0)
@@ -238,8 +242,11 @@ class SimDriverNode(Node):
             self.plant.write(np.zeros(N_TENDONS))
             self._driven = False
             self._counts["watchdog_trips"] += 1
+            refused = (f", {self._refused_since_good} refused or stale since the last good one"
+                       if self._refused_since_good else "")
             self.get_logger().warning(
-                f"no good motor command for {(now_ns - self._last_cmd_ns) / NS_PER_S:.3f} s of sim time: motors off",
+                f"no good motor command for {(now_ns - self._last_cmd_ns) / NS_PER_S:.3f} s of sim time{refused}: "
+                f"motors off (trip #{self._counts['watchdog_trips']})",
                 throttle_duration_sec=2.0,
             )
         try:
@@ -302,8 +309,9 @@ class SimDriverNode(Node):
             stamp_ns, voltage = parse_motor_command(msg)
         except BadArrayError as exc:
             self._counts["rejected_commands"] += 1
+            self._refused_since_good += 1
             self.get_logger().warning(
-                f"motor command rejected ({exc}); holding the last good command "
+                f"motor command rejected ({exc}); {self._holding()} "
                 f"({self._counts['rejected_commands']} rejected so far)",
                 throttle_duration_sec=2.0,
             )
@@ -312,9 +320,20 @@ class SimDriverNode(Node):
                     and stamp_to_ns(msg.header.stamp) == self._await_ns):
                 self._command_settled()
             return
+        if not self._lockstep and stamp_ns > 0 and self.plant.time_ns - stamp_ns > self._watchdog_ns:
+            self._counts["stale_commands"] += 1
+            self._refused_since_good += 1
+            self.get_logger().warning(
+                f"motor command stamped {stamp_ns / NS_PER_S:.3f} s is older than watchdog_timeout "
+                f"(sim time {self.plant.time_s:.3f} s): refused; {self._holding()} "
+                f"({self._counts['stale_commands']} stale so far)",
+                throttle_duration_sec=2.0,
+            )
+            return
         if self._lockstep:
             if not self._started or stamp_ns < self._await_ns or self._have_command:
                 self._counts["stale_commands"] += 1
+                self._refused_since_good += 1
                 return
             if stamp_ns > self._await_ns:
                 self._counts["future_commands"] += 1
@@ -335,6 +354,10 @@ class SimDriverNode(Node):
         self._counts["commands"] += 1
         self._last_cmd_ns = self.plant.time_ns
         self._driven = True
+        self._refused_since_good = 0
+
+    def _holding(self) -> str:
+        return "holding the last good command until the watchdog trips" if self._driven else "motors stay off"
 
     def _command_settled(self) -> None:
         """Lockstep: the awaited tick has its command (or holds the last one); go on unless paused."""
@@ -388,7 +411,8 @@ class SimDriverNode(Node):
             level=DiagnosticStatus.OK, name="sim_driver", hardware_id="mujoco",
             message="paused" if self._paused else self._params.config.clock_mode,
         )
-        values = {**self._counts, "sim_time_s": f"{self.plant.time_s:.3f}",
+        values = {**self._counts, "refused_since_good": self._refused_since_good,
+                  "sim_time_s": f"{self.plant.time_s:.3f}",
                   "real_time_factor": f"{sim / wall:.2f}" if wall > 0 else "0",
                   "tick_work_ms": f"{1e3 * self._busy_s / max(self._timed_ticks, 1):.3f}",
                   "command_wait_ms": f"{1e3 * self._wait_s / max(self._timed_waits, 1):.3f}"}
