@@ -3,6 +3,8 @@ through ``replay``, and its refusal of bad input."""
 from __future__ import annotations
 
 import dataclasses
+import json
+import re
 import sys
 import time
 
@@ -33,7 +35,7 @@ from g2p_learner.markers import (
     tension_rgba,
 )
 from g2p_learner.visualizer_node import VisualizerConfig, validate_visualizer_config
-from g2p_msgs.msg import QuadKinematics, TendonState
+from g2p_msgs.msg import QuadKinematics, TendonState, TrialResult
 
 PY = sys.executable
 CFG = REPO / "config"
@@ -264,3 +266,46 @@ def test_visualizer_yaml_matches_the_defaults():
     for name, value in params.items():
         assert (tuple(value) if isinstance(value, list) else value) == getattr(defaults, name), name
     validate_visualizer_config(defaults)
+
+
+# ------------------------------------------------------------------------- Foxglove layout
+LAYOUT_TOPICS = {"/quad/markers": MarkerArray, "/quad/joint_states": JointState, "/quad/tendon_state": TendonState,
+                 "/g2p/desired": QuadKinematics, "/g2p/trial_result": TrialResult}
+_PATH = re.compile(r"^(/[a-z0-9_/]+)\.([a-z_]+)(?:\[(\d+)\])?$")
+
+
+def _panel_ids(node, configs) -> list[str]:
+    if isinstance(node, str):
+        return [node, *(i for tab in configs[node].get("tabs", []) for i in _panel_ids(tab["layout"], configs))]
+    return _panel_ids(node["first"], configs) + _panel_ids(node["second"], configs)
+
+
+def test_foxglove_layout_panels_and_topics_exist():
+    layout = json.loads((CFG / "foxglove_layout.json").read_text())
+    configs = layout["configById"]
+    ids = _panel_ids(layout["layout"], configs)
+    assert sorted(ids) == sorted(configs), "every panel is placed once and configured"
+    kinds = {i.split("!")[0] for i in ids}
+    assert {"3D", "Plot", "Tab"} <= kinds
+    three_d = configs["3D!quad"]
+    assert three_d["followTf"] == VisualizerConfig().frame_id and three_d["topics"]["/quad/markers"]["visible"]
+    paths = [p["value"] for c in configs.values() for p in c.get("paths", [])]
+    paths += [c["topicPath"] for c in configs.values() if "topicPath" in c]
+    named = set(three_d["topics"])
+    for path in paths:
+        if path in LAYOUT_TOPICS:
+            named.add(path)
+            continue
+        m = _PATH.match(path)
+        assert m, f"unexpected message path {path}"
+        topic, fld, index = m.groups()
+        named.add(topic)
+        assert fld in LAYOUT_TOPICS[topic].get_fields_and_field_types(), path
+        limit = {"position": len(JOINT_NAMES), "rmse": len(JOINT_NAMES), "tension": len(TENDON_NAMES)}
+        assert index is None or int(index) < limit[fld], path
+    assert named == set(LAYOUT_TOPICS), "the layout shows each of the robot's topics"
+    plotted = {p["value"] for c in configs.values() for p in c.get("paths", [])}
+    for j in range(len(JOINT_NAMES)):
+        assert {f"/g2p/desired.position[{j}]", f"/quad/joint_states.position[{j}]"} <= plotted
+    assert {f"/quad/tendon_state.tension[{k}]" for k in range(len(TENDON_NAMES))} <= plotted
+    assert "/g2p/trial_result.rmse_mean" in plotted
