@@ -2,6 +2,8 @@
 the watchdog in sim time, and bad input."""
 from __future__ import annotations
 
+import itertools
+import re
 import sys
 import threading
 import time
@@ -197,7 +199,8 @@ def test_bad_input_is_counted_and_every_activation_still_answered(procs):
             act.publish(a)
             time.sleep(0.01)
         wait_for(lambda: len(commands) >= len(values), 20, "one command per activation")
-        assert [stamp_to_s(c.header.stamp) for c in commands] == pytest.approx([t0 + k * DT for k in range(5)], abs=1e-6)
+        stamps_s = [stamp_to_s(c.header.stamp) for c in commands]
+        assert stamps_s == pytest.approx([t0 + k * DT for k in range(5)], abs=1e-6)
         v = [np.array(c.voltage) for c in commands]
         assert np.all(v[1] > 3.0) and np.all(v[2] > 3.0)  # held the last good activation
         assert np.all(v[3] > v[0] + 4.0) and np.all(v[3] <= 10.0)  # activation 1: ~10 N
@@ -223,3 +226,71 @@ def test_bad_parameters_at_start_exit_with_the_reason(procs):
     proc.wait(60)
     assert proc.returncode == 2
     assert "pretension_n" in procs.output(proc)
+
+
+# Phases of an activation stream, in wall seconds from its start: (start, kind). The controller
+# runs on wall time here; a bad phase sends only refused activations after good ones.
+_PHASES = ((0.0, "good"), (0.3, "nan"), (0.6, "good"), (0.8, "wrong_length"), (1.1, "good"), (1.3, "stale"),
+           (1.6, "good"))
+_END_S = 1.8
+
+
+def test_streams_of_refused_activations_drive_the_outputs_to_zero(procs):
+    proc = procs.start([*CONTROLLER, "-p", "watchdog_timeout:=0.1"], name="tension_controller")
+    received: list[tuple[float, np.ndarray]] = []
+    with TestNode("garbage_learner") as tn:
+        tn.node.create_subscription(MotorCommand, "/quad/motor_command",
+                                    lambda m: received.append((time.monotonic(), np.array(m.voltage))), CONTROL)
+        act = tn.node.create_publisher(Activation, "/quad/activation", CONTROL)
+        _wait_matched(tn, "/quad/activation")
+        wait_for(lambda: tn.node.count_publishers("/quad/motor_command") > 0, 30, "the command publisher")
+        time.sleep(0.5)
+        t0 = time.monotonic()
+        while (t_s := time.monotonic() - t0) < _END_S:
+            kind = [k for start, k in _PHASES if t_s >= start][-1]
+            a = Activation()
+            stamp_s = tn.node.get_clock().now().nanoseconds * 1e-9
+            a.header.stamp = s_to_stamp(stamp_s - 0.5 if kind == "stale" else stamp_s)
+            a.activation = {"nan": [float("nan")] * N_TENDONS, "wrong_length": [0.3] * 7}.get(kind, [0.3] * N_TENDONS)
+            act.publish(a)
+            time.sleep(DT)
+        time.sleep(0.3)
+    procs.stop(proc)
+    for (start, kind), (end, _) in itertools.pairwise(_PHASES):
+        if kind == "good":
+            continue
+        window = [(t - t0, v) for t, v in received if t0 + start <= t < t0 + end]
+        held = [v for t, v in window if t - start <= 0.05]
+        zero = [v for t, v in window if t - start >= 0.18]  # 0.1 s, plus the latency of a loaded machine
+        assert held and all(v.min() > 1.0 for v in held), f"{kind}: the last good activation holds for a while"
+        assert zero and all(not v.any() for v in zero), f"{kind}: not at 0 V within the watchdog period"
+    out = procs.output(proc)
+    assert out.count("refused since the last good one: motor commands set to 0 V") >= 1
+    refused, stale = map(int, re.search(r"(\d+) refused \((\d+) stale\)", out).groups())  # logged at the stop
+    assert refused >= 60 and stale >= 20, (refused, stale)
+
+
+def test_unstamped_activations_from_ros2_topic_pub_reach_the_setpoint(procs):
+    """A bare ``ros2 topic pub`` (zero stamps) against the real sim_driver in real time."""
+    procs.start([*DRIVER, "-p", "clock_mode:=realtime", "-p", "seed:=2"], name="sim_driver")
+    ctrl = procs.start([*CONTROLLER, "--params-file", CONFIG, "-p", "use_sim_time:=true"], name="tension_controller")
+    a = 0.2
+    target_n = float(TensionPIConfig().setpoint_n(np.array([a]))[0])  # 2.24 N
+    tensions: list[tuple[int, np.ndarray]] = []
+    with TestNode("observer") as tn:
+        tn.node.create_subscription(TendonState, "/quad/tendon_state",
+                                    lambda m: tensions.append((stamp_to_ns(m.header.stamp), np.array(m.tension))),
+                                    CONTROL)
+        wait_for(lambda: tn.node.count_subscribers("/quad/activation") > 0, 60, "the controller")
+        wait_for(lambda: len(tensions) > 10, 60, "tendon states")
+        procs.start([sys.executable, "-m", "g2p_common.ros2cli", "topic", "pub", "-r", "100", "/quad/activation",
+                     "g2p_msgs/msg/Activation", "{activation: [" + ", ".join([str(a)] * N_TENDONS) + "]}"],
+                    name="ros2_topic_pub")
+        wait_for(lambda: len(tensions) > 10 and tensions[-1][1].min() > 0.8 * target_n, 60, "the tendons pulled")
+        start_ns = tensions[-1][0]
+        wait_for(lambda: tensions[-1][0] - start_ns > 3.0e9, 60, "3 s of sim time at the setpoint")
+    tail = np.array([v for t, v in tensions if t > start_ns + 2.0e9])  # the last second
+    mean = tail.mean(axis=0)
+    assert np.all(np.abs(mean - target_n) < 0.08), (target_n, mean)
+    procs.stop(ctrl)
+    assert "the PI's step is taken from the node's clock" in procs.output(ctrl)
