@@ -2,6 +2,7 @@
 and services, commands forwarded, e-stop, diagnostics, and either side killed mid-run."""
 from __future__ import annotations
 
+import itertools
 import signal
 import sys
 import time
@@ -16,7 +17,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from g2p_common import qos
 from g2p_common.names import JOINT_NAMES, TENDON_NAMES
-from g2p_common.timeutil import stamp_to_s
+from g2p_common.timeutil import ns_to_stamp, stamp_to_ns, stamp_to_s
 from g2p_msgs.msg import MotorCommand, TendonState
 from quad_hw_bridge.link import DaqLink, LinkConfig
 from quad_hw_bridge.loopback import free_tcp_endpoint
@@ -174,3 +175,50 @@ def test_calibration_is_applied_and_a_mismatch_is_reported(procs):
     with TestNode() as tn:
         d = _diag(tn, lambda d: d["_message"].startswith("encoder calibration"), "the mismatch warning")
         assert d["_level"] == 1
+
+
+# Phases of a command stream, in seconds from the first joint state answered: (start, kind).
+_PHASES = ((0.0, "good"), (0.3, "nan"), (0.6, "good"), (0.8, "wrong_length"), (1.1, "good"), (1.3, "stale"),
+           (1.6, "good"))
+_END_S = 1.8
+
+
+def test_streams_of_refused_commands_reach_the_daq_as_silence(procs):
+    """Refused commands are not forwarded: the DAQ side's watchdog (0.1 s here) zeroes the motors."""
+    state, command = free_tcp_endpoint(), free_tcp_endpoint()
+    procs.start(_daq_args(state, command, "--set", "watchdog_timeout=0.1"), name="daq")
+    bridge = procs.start(_bridge_args(state, command, "diagnostics_period:=0.2"), name="hw_bridge")
+    t0: list[int] = []
+    applied: dict[int, np.ndarray] = {}
+    with TestNode() as tn:
+        pub = tn.node.create_publisher(MotorCommand, "/quad/motor_command", qos.CONTROL)
+
+        def on_joints(msg: JointState) -> None:
+            t_ns = stamp_to_ns(msg.header.stamp)
+            if not t0:
+                t0.append(t_ns)
+            start, kind = [p for p in _PHASES if (t_ns - t0[0]) * 1e-9 >= p[0]][-1]
+            cmd = MotorCommand()
+            cmd.header.stamp = ns_to_stamp(t_ns - 500_000_000 if kind == "stale" else t_ns)
+            cmd.voltage = {"nan": [float("nan")] * 12, "wrong_length": [1.0] * 7}.get(kind, [2.0 + start] * 12)
+            pub.publish(cmd)
+
+        tn.node.create_subscription(TendonState, "/quad/tendon_state",
+                                    lambda m: applied.__setitem__(stamp_to_ns(m.header.stamp), np.array(m.command)),
+                                    qos.CONTROL)
+        tn.node.create_subscription(JointState, "/quad/joint_states", on_joints, qos.CONTROL)
+        wait_for(lambda: t0 and max(applied, default=0) - t0[0] > _END_S * 1e9, 60, f"{_END_S} s of states")
+        d = _diag(tn, lambda d: int(d["stale_commands"]) >= 20 and int(d["rejected_commands"]) >= 40
+                  and int(d["daq_watchdog_trips"]) >= 3, "the refusals and three DAQ watchdog trips counted")
+        assert int(d["daq_cmd_rejected"]) == 0  # nothing refused was forwarded
+    seen = {(t - t0[0]) * 1e-9: v for t, v in applied.items() if t >= t0[0]}
+    for (start, kind), (end, _) in itertools.pairwise(_PHASES):
+        if kind == "good":
+            continue
+        held = [v for t, v in seen.items() if start + 0.01 <= t <= start + 0.05]
+        zero = [v for t, v in seen.items() if start + 0.18 <= t < end]  # 0.1 s, plus a loaded machine's latency
+        assert held and all(v.min() > 1.0 for v in held), f"{kind}: the last good command holds for a while"
+        assert zero and all(not v.any() for v in zero), f"{kind}: motors not at 0 V within the watchdog period"
+    procs.stop(bridge)
+    out = procs.output(bridge)
+    assert "refused since the last good command" in out and "max_command_age" in out

@@ -7,8 +7,13 @@ slew limits first), serves ``/quad/reset``, ``/quad/estop`` (latching; ``data: f
 releases) and answers ``/quad/pause`` and ``/quad/step`` with a refusal (a real robot
 cannot be paused), and publishes the link's statistics on ``/diagnostics`` once a second.
 
-A silent commander needs no watchdog here: a COMMAND frame is sent only for a received
-MotorCommand, so silence reaches the DAQ side, whose watchdog stops the motors.
+A silent commander needs no watchdog here: a COMMAND frame is sent only for a good received
+MotorCommand, so silence reaches the DAQ side, whose watchdog stops the motors. Refused
+commands are not forwarded either, so a commander that sends only refused ones is silent to
+the DAQ side: malformed ones (wrong length, NaN, inf) and stale ones (a non-zero stamp more
+than ``max_command_age`` behind this computer's clock; a zero stamp is an unstamped command
+and forwarded). Each kind is counted (``rejected_commands``, ``stale_commands``, and
+``refused_since_good`` in ``/diagnostics``) and logged at most once a second with the count.
 """
 from __future__ import annotations
 
@@ -65,6 +70,8 @@ class BridgeConfig:
     silence_timeout: float = field(default=0.2, metadata=_doc("no state for this long: link down (s)"))
     reconnect_after: float = field(default=2.0, metadata=_doc("rebuild the sockets after this long silent (s)"))
     request_timeout: float = field(default=1.0, metadata=_doc("how long reset/e-stop wait for the DAQ (s)"))
+    max_command_age: float = field(default=0.1, metadata=_doc(
+        "a command stamped longer ago than this is stale: refused, not forwarded (s)"))
     diagnostics_period: float = field(default=1.0, metadata=_doc("period of /diagnostics (s)"))
     motor_nm_per_a: float = field(default=MOTOR_NM_PER_A, metadata=_doc("torque constant, for current sensing"))
     spool_radius_m: float = field(default=SPOOL_RADIUS_M, metadata=_doc("spool radius, for current sensing (m)"))
@@ -87,7 +94,7 @@ def validate_bridge_config(cfg: BridgeConfig) -> None:
         raise ValueError(f"control_rate must be in [1, 5000] Hz, got {cfg.control_rate}")
     if not 0 < cfg.velocity_cutoff_hz < cfg.control_rate / 2:
         raise ValueError(f"velocity_cutoff_hz must be in (0, control_rate/2), got {cfg.velocity_cutoff_hz}")
-    for name in ("silence_timeout", "reconnect_after", "request_timeout", "diagnostics_period"):
+    for name in ("silence_timeout", "reconnect_after", "request_timeout", "diagnostics_period", "max_command_age"):
         if not getattr(cfg, name) > 0:
             raise ValueError(f"{name} must be > 0 s, got {getattr(cfg, name)}")
     if cfg.curve_enabled and not (cfg.curve_client_secret_file and cfg.curve_server_public_file):
@@ -120,6 +127,7 @@ class HwBridgeNode(Node):
         self.decoder = StateDecoder(self.calib, 1.0 / cfg.control_rate, cfg.velocity_cutoff_hz,
                                     cfg.motor_nm_per_a / cfg.spool_radius_m)
         self.clock_map = DaqClockMap()
+        self._max_age_ns = round(cfg.max_command_age * 1e9)
         self.limiter = VoltageLimiter(VoltageLimits(cfg.max_voltage, cfg.slew_rate), max_dt_s=1.0 / cfg.control_rate)
         curve = ClientCurve(cfg.curve_client_secret_file, cfg.curve_server_public_file) if cfg.curve_enabled else None
         # The link's ZeroMQ I/O threads run at the link thread's priority (if permitted).
@@ -129,8 +137,9 @@ class HwBridgeNode(Node):
         self._estop = False
         self._by_stamp: collections.OrderedDict[int, StateFrame] = collections.OrderedDict()
         self._stamp_lock = threading.Lock()
-        self._counts = dict.fromkeys(("states", "published", "commands", "rejected_commands", "unmatched_commands",
-                                      "daq_sessions", "link_downs", "rt_refused"), 0)
+        self._counts = dict.fromkeys(("states", "published", "commands", "rejected_commands", "stale_commands",
+                                      "refused_since_good", "unmatched_commands", "daq_sessions", "link_downs",
+                                      "rt_refused"), 0)
         self._warned: set[str] = set()
         self._link_was_up = False
         self._last_log_s: dict[str, float] = {}
@@ -251,9 +260,14 @@ class HwBridgeNode(Node):
         try:
             stamp_ns, voltage = parse_motor_command(msg)
         except BadArrayError as exc:
-            self._counts["rejected_commands"] += 1
-            self._log_limited("bad_command", f"motor command rejected: {exc}")
+            self._refuse("rejected_commands", f"motor command rejected: {exc}")
             return
+        age_ns = self.get_clock().now().nanoseconds - stamp_ns
+        if stamp_ns > 0 and age_ns > self._max_age_ns:
+            self._refuse("stale_commands", f"motor command stamped {age_ns * 1e-9:.3f} s ago (more than "
+                         f"max_command_age {self._params.config.max_command_age:g} s) refused")
+            return
+        self._counts["refused_since_good"] = 0
         if self._estop:
             voltage = np.zeros(N_TENDONS)
         out = self.limiter.apply(voltage, time.monotonic())
@@ -263,6 +277,13 @@ class HwBridgeNode(Node):
             self._counts["unmatched_commands"] += 1
         if self.link.send_command(out, answering):
             self._counts["commands"] += 1
+
+    def _refuse(self, counter: str, text: str) -> None:
+        self._counts[counter] += 1
+        self._counts["refused_since_good"] += 1
+        self._log_limited(counter, f"{text}; not forwarded, the DAQ side's watchdog stops the motors "
+                          f"({self._counts[counter]} so far, {self._counts['refused_since_good']} refused since "
+                          "the last good command)")
 
     # --- services ---------------------------------------------------------------------------
     def _request(self, req: Request) -> tuple[bool, str]:
