@@ -23,6 +23,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
 
 # Pure-Python helpers every node package shares (names, parameters, QoS, kinematics).
 ament_python_install_package(g2p_common)
+ament_python_install_package(g2p_commander)
 
 ament_export_dependencies(rosidl_default_runtime)
 ament_package()

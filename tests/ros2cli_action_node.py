@@ -6,10 +6,11 @@ Serves ``/g2p/babbling`` (g2p_msgs/action/Babbling) and ``/g2p/refinement``
 faster than wall time, feedback comes every ``feedback_period_s`` of wall time, trial k of a
 goal scores an RMSE of 0.1 / k rad on every joint and adds 100 pairs per robot second.
 
-- A goal with a duration <= 0 (babbling) or 0 trials (refinement) is rejected.
-- A goal while another job runs is accepted and aborted at once with success false and
-  ``busy: <job> <done>/<total> s``; a service call then answers the same.
-- A refinement before any babbling aborts with ``no inverse maps yet: babble first``.
+- As the learner does, a goal is rejected, and the reason logged as ``<action> goal rejected:
+  <reason>``, when its duration is not > 0 (babbling) or it asks for no trials (refinement),
+  when a refinement comes before any babbling (``no inverse maps yet: babble first``), and
+  while another job runs (``busy: <job> <done>/<total> s``); a service call is then answered
+  ``success=false`` with the same reason.
 - Cancel stops at the next step and keeps what was done (``trained`` after 1 s of babbling,
   ``trials_completed``).
 - Parameter ``seed`` (5) stands for the learner's own seed.
@@ -58,12 +59,23 @@ class ActionDemoNode(Node):
             self.create_service(Refine, "/g2p/refine", self.on_refine, callback_group=group)
 
     # --- goals -----------------------------------------------------------------------------
+    def _accept(self, action: str, why: str, job: str) -> GoalResponse:
+        why = why or self._claim(job)
+        if why:
+            self.get_logger().warning(f"{action} goal rejected: {why}")
+            return GoalResponse.REJECT
+        return GoalResponse.ACCEPT
+
     def check_babbling(self, goal: Babbling.Goal) -> GoalResponse:
         ok = math.isfinite(goal.duration) and goal.duration > 0
-        return GoalResponse.ACCEPT if ok else GoalResponse.REJECT
+        return self._accept("/g2p/babbling", "" if ok else "duration must be > 0", "babbling")
 
     def check_refinement(self, goal: Refinement.Goal) -> GoalResponse:
-        return GoalResponse.ACCEPT if goal.trials >= 1 else GoalResponse.REJECT
+        why = "trials must be >= 1" if goal.trials < 1 else self._no_maps()
+        return self._accept("/g2p/refinement", why, "refinement")
+
+    def _no_maps(self) -> str:
+        return "" if self.samples else "no inverse maps yet: babble first"
 
     def _claim(self, job: str) -> str:
         with self.lock:
@@ -126,12 +138,6 @@ class ActionDemoNode(Node):
     # --- actions ---------------------------------------------------------------------------
     def run_babbling(self, handle) -> Babbling.Result:
         result = Babbling.Result()
-        why = self._claim("babbling")
-        if why:
-            result.message = why
-            handle.abort()
-            return result
-
         def feedback(phase, done, left, wall_left):
             handle.publish_feedback(Babbling.Feedback(phase=phase, robot_s_done=done, robot_s_left=left,
                                                       wall_s_left=wall_left))
@@ -153,14 +159,6 @@ class ActionDemoNode(Node):
 
     def run_refinement(self, handle) -> Refinement.Result:
         result = Refinement.Result()
-        why = self._claim("refinement") or ("" if self.samples else "no inverse maps yet: babble first")
-        if why:
-            if not why.startswith("busy"):
-                self.busy = ""
-            result.message = why
-            handle.abort()
-            return result
-
         def feedback(phase, k, n, last, done, left, wall_left):
             handle.publish_feedback(Refinement.Feedback(phase=phase, trial=k, trials=n, last_rmse_mean=last,
                                                         robot_s_done=done, robot_s_left=left,
@@ -197,10 +195,8 @@ class ActionDemoNode(Node):
         return response
 
     def on_refine(self, request: Refine.Request, response: Refine.Response) -> Refine.Response:
-        why = self._claim("refinement") or ("" if self.samples else "no inverse maps yet: babble first")
+        why = self._no_maps() or self._claim("refinement")
         if why:
-            if not why.startswith("busy"):
-                self.busy = ""
             response.message = why
             return response
         try:

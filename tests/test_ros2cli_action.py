@@ -38,10 +38,10 @@ def test_list_info_and_send_goal_with_feedback(procs):
         "Action: /g2p/refinement\nAction clients: 0\nAction servers: 1\n"
         "    /learner [g2p_msgs/action/Refinement]\n")
 
-    # Accepted, then aborted: the node's reason is in the result, the status says ABORTED, exit 1.
+    # Refused by the server (no maps yet): a clear line, a non-zero status.
     res = send_goal("/g2p/refinement", "g2p_msgs/action/Refinement", "{trials: 1}")
-    assert res.returncode == 1 and "message: 'no inverse maps yet: babble first'" in res.stdout
-    assert res.stdout.endswith("Goal finished with status: ABORTED\n")
+    assert res.returncode == 1 and res.stdout.endswith("Sending goal:\n     trials: 1\ntrial_duration: 0.0\n\n"
+                                                      "Goal was rejected.\n")
 
     res = send_goal("/g2p/babbling", "g2p_msgs/action/Babbling", "{duration: 2.0, seed: 3}")
     assert res.returncode == 0, res.stderr
