@@ -76,6 +76,7 @@ BAD_PARAMETERS: dict[str, list[tuple[str, Any]]] = {
                             ("watchdog_timeout", math.inf), ("max_voltage_v", math.nan)],
     "/sim_driver": [("mass_scale", -1.0), ("mass_scale", math.nan), ("motor_strength", [1.0] * 11),
                     ("command_delay", -1.0), ("watchdog_timeout", 0.0)],
+    "/hw_bridge": [("max_voltage", math.nan), ("slew_rate", -1.0), ("silence_timeout", 0.0)],
     "/learner": [("trial_duration", -1.0), ("trial_duration", math.nan), ("babble_high", 2.0),
                  ("seed", "seven")],
 }
