@@ -24,13 +24,29 @@ source "$REPO/scripts/lib/experiment.sh"
 
 g2p_exp_parse_args "$@"
 if [ "${G2P_OPT_HELP:-0}" = 1 ]; then
-  sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'
-  echo
+  cat <<EOT
+Usage: scripts/run_adaptation.sh [OPTIONS]
+
+Lifelong adaptation in simulation: the paper's experiment (babbling, then refinement trials),
+then the plant is changed mid-run on the sim driver (config/experiment_adaptation.yaml:
+weakened motors, heavier legs, more friction; checked first to leave the task within reach)
+and refinement goes on; at the end the original plant is set again and refined on.
+
+Examples:
+  scripts/run_adaptation.sh                         # 5 min babbling, then the trials of the settings file
+  scripts/run_adaptation.sh --babble-s 5 --trials 2 --changed-trials 2 --restored-trials 1 --trial-s 4
+
+EOT
   g2p_exp_usage
   cat <<EOT
-  --adaptation FILE      the plant change and goals (default config/experiment_adaptation.yaml)
-  --changed-trials N     refinements on the changed plant        (G2P_CHANGED_TRIALS)
-  --restored-trials N    trials on the original plant at the end (G2P_RESTORED_TRIALS)
+  --adaptation FILE  the plant change and goals (default config/experiment_adaptation.yaml)
+  --changed-trials N refinements on the changed plant               (G2P_CHANGED_TRIALS)
+  --restored-trials N trials on the original plant at the end       (G2P_RESTORED_TRIALS)
+
+The results folder holds what scripts/run_experiment.sh writes, plus adaptation.csv (RMSE
+before the change, right after, after more refinements, on the original plant again),
+fig_adaptation_foot_paths.png, reach.txt (the reach check) and verdict.txt (the goals: back
+within 1.5 x the pre-change RMSE within 5 refinements; no worse on the original plant).
 EOT
   exit 0
 fi

@@ -21,9 +21,25 @@ source "$REPO/scripts/lib/experiment.sh"
 
 g2p_exp_parse_args "$@"
 if [ "${G2P_OPT_HELP:-0}" = 1 ]; then
-  sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'
-  echo
+  cat <<EOT
+Usage: scripts/run_experiment.sh [OPTIONS]
+
+Runs the paper's in-air experiment in simulation: starts sim_driver (lockstep), the tension
+controller, the trajectory generator, the learner and the recorder; babbles, runs the
+refinement trials, stops the graph and writes the report from the bag.
+
+Examples:
+  scripts/run_experiment.sh                       # 5 min babbling, 15 trials of 20 s, trot, lockstep
+  scripts/run_experiment.sh --babble-s 5 --trials 2 --trial-s 4 --out /tmp/short
+
+EOT
   g2p_exp_usage
+  cat <<EOT
+
+The results folder holds bag/ (rosbag2, MCAP), maps/, summary.csv and summary.txt (per-joint
+RMSE in degrees after each trial), fig3_foot_paths.png, fig4_rmse_boxplot.png,
+fig5_joint_tracking.png, run.yaml (settings, commit, domain) and logs/ (one log per node).
+EOT
   exit 0
 fi
 [ "${#G2P_EXTRA_ARGS[@]}" -eq 0 ] || g2p_die "unknown argument(s): ${G2P_EXTRA_ARGS[*]} (see --help)"

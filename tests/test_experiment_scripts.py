@@ -256,3 +256,6 @@ def test_bad_arguments_fail_loudly(tmp_path, script):
     assert (full / "keep.txt").read_text() == "precious"
     res = subprocess.run([str(REPO / "scripts" / script), "--help"], capture_output=True, text=True, timeout=60)
     assert res.returncode == 0 and "--babble-s" in res.stdout
+    # A usage text written for users, not lines of the script.
+    assert res.stdout.startswith(f"Usage: scripts/{script} [OPTIONS]\n")
+    assert not any(word in res.stdout for word in ("set -euo", "REPO=", "shellcheck", "source "))
