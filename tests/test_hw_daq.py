@@ -3,6 +3,7 @@ states, commands, limits, watchdog, link loss, e-stop, range trip, garbage frame
 network, killing either side mid-run, and the standalone command line."""
 from __future__ import annotations
 
+import re
 import signal
 import subprocess
 import sys
@@ -313,3 +314,66 @@ def test_busy_port_gives_a_clear_error():
     finally:
         s.close(0)
         ctx.term()
+
+
+def _bad_frame(kind: str, link: DaqLink, st: StateFrame) -> bytes:
+    """One refused COMMAND frame of ``kind``, for the DAQ session of ``st``."""
+    frame = CommandFrame(kind=Kind.COMMAND, session=st.session, seq=0xFFFF_FFF0, client_id=link.client_id,
+                         voltage=np.full(12, 3.0))
+    if kind == "nan":
+        frame.voltage = np.full(12, np.nan)
+    elif kind == "inf":
+        frame.voltage = np.full(12, np.inf)
+    elif kind == "stale":
+        frame.session = st.session ^ 1  # sent before a restart
+    elif kind == "reordered":
+        frame.seq = 1  # older than the link's own commands
+    data = encode_command(frame)
+    return data[:-6] if kind == "wrong_length" else data
+
+
+@pytest.mark.parametrize("kind", ["nan", "inf", "wrong_length", "stale", "reordered"])
+def test_a_stream_of_refused_commands_lets_the_watchdog_zero_the_motors(kind, caplog):
+    cfg = loopback_config()  # watchdog 50 ms
+    counter = {"stale": Counter.CMD_STALE, "reordered": Counter.CMD_REORDERED}.get(kind, Counter.CMD_REJECTED)
+    with caplog.at_level("WARNING", logger="quad_hw_bridge.daq"), server_thread(cfg):
+        link = _client(cfg)
+        try:
+            wait_state(link, lambda f: f.applied_v[FL_M1] > 0 and not f.faults, "driven", command=_flex_fl_hip())
+            switch_ns = time.monotonic_ns()
+            sent = 0
+            deadline = time.monotonic() + TIMEOUT_S
+            tripped = None
+            while tripped is None and time.monotonic() < deadline:
+                for r in link.poll(0.05):  # every state answered with a heartbeat and a refused command
+                    link.send_heartbeat(r.frame)
+                    link.send_raw(_bad_frame(kind, link, r.frame))
+                    sent += 1
+                    if r.frame.faults & Fault.WATCHDOG and sent > 1:
+                        tripped = r.frame
+            assert tripped is not None, "the watchdog never tripped"
+            assert np.all(tripped.applied_v == 0.0)
+            # Sampled at most the timeout plus a tick or two (a loaded machine) after the last good command.
+            assert (tripped.sample_time_ns - switch_ns) * 1e-9 <= cfg.watchdog_timeout + 0.05
+            f = wait_state(link, lambda f: f.counters[counter] >= sent - 2, f"{sent} refusals counted")
+            assert f.counters[Counter.WATCHDOG_TRIPS] == 1
+        finally:
+            link.close()
+    trip = [r.getMessage() for r in caplog.records if "motors to zero: no good command" in r.getMessage()]
+    assert len(trip) == 1 and "refused since the last good one" in trip[0], trip
+
+
+def test_log_lines_carry_a_timestamp(procs):
+    cfg = loopback_config()
+    p = procs.start([sys.executable, "-m", "quad_hw_bridge.daq_server_node", "--no-ros", "--backend", "sim",
+                     "--set", f"state_endpoint={cfg.state_endpoint}", "--set",
+                     f"command_endpoint={cfg.command_endpoint}"], name="daq_server")
+    deadline = time.monotonic() + TIMEOUT_S
+    while "DAQ server session" not in procs.output(p) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert procs.stop(p) == 0
+    lines = [ln for ln in procs.output(p).splitlines() if ln.strip()]
+    assert lines and all(re.match(r"\[(INFO|WARNING|ERROR)\] \[\d{10}\.\d{6}\] \[daq_server\]: ", ln)
+                         for ln in lines), lines
+    stamp_s = float(re.match(r"\[\w+\] \[([\d.]+)\]", lines[0]).group(1))
+    assert abs(stamp_s - time.time()) < 120

@@ -5,7 +5,9 @@ range, and publishes one STATE frame. Between ticks it waits on the command sock
 applies each valid COMMAND at once (voltage and slew limits first). It puts the motors to
 zero when
 
-- no command arrived within ``watchdog_timeout`` (default 50 ms),
+- no good command arrived within ``watchdog_timeout`` (default 50 ms): frames refused (garbage,
+  NaN, wrong size), addressed to another session (stale) or older than the last one do not
+  feed it; the warning says how many came since the last good command,
 - the commanding peer disconnects (socket monitor),
 - a joint leaves its allowed range (latched until a RESET request),
 - an e-stop request arrives (latched until a RELEASE request),
@@ -168,6 +170,7 @@ class DaqServer:
         self._stop = threading.Event()
         self._local_estop: str | None = None
         self._peers = 0
+        self.refused_since_good = 0  # command frames refused, stale or reordered since the last good one
         self.rt = RealtimeState()
         seed = int(cfg.seed)
         self._emu_out = LinkEmulator(cfg.latency, cfg.jitter, cfg.loss, seed * 2 + 1)
@@ -286,7 +289,9 @@ class DaqServer:
         stats = self.stats
         stats.ticks += 1
         if self.watchdog.check(t_s) and not self.faults & (Fault.WATCHDOG | Fault.LINK_DOWN):
-            self._fault(Fault.WATCHDOG, f"no command for {self.cfg.watchdog_timeout * 1e3:.0f} ms", t_s)
+            refused = (f" ({self.refused_since_good} command frames refused since the last good one)"
+                       if self.refused_since_good else "")
+            self._fault(Fault.WATCHDOG, f"no good command for {self.cfg.watchdog_timeout * 1e3:.0f} ms{refused}", t_s)
             stats.counters[Counter.WATCHDOG_TRIPS] = self.watchdog.trips
         # A tick whose predecessor's command had not arrived by now missed its deadline.
         if not self.faults & STOP_FAULTS and self._seq and self._answered_seq < self._seq:
@@ -340,6 +345,7 @@ class DaqServer:
                 self._handle_frame(parts[0], now_ns)
 
     def _reject(self, reason: str, detail: str, now_ns: int) -> None:
+        self.refused_since_good += 1
         self.stats.bump(Counter.CMD_REJECTED)
         self.stats.rejected_by_reason[reason] = self.stats.rejected_by_reason.get(reason, 0) + 1
         self._rlog.warning(f"reject:{reason}", f"command frame rejected ({detail})", now_ns * 1e-9)
@@ -351,6 +357,7 @@ class DaqServer:
             self._reject(exc.reason, str(exc), now_ns)
             return
         if cmd.session != self.session:
+            self.refused_since_good += cmd.kind == Kind.COMMAND
             self.stats.bump(Counter.CMD_STALE)
             self._rlog.warning("stale", f"frame for DAQ session {cmd.session:08x} dropped (this is "
                                f"{self.session:08x}; it was sent before a restart)", now_ns * 1e-9)
@@ -365,6 +372,7 @@ class DaqServer:
             self._last_request_id = 0
         arrival, skipped = self._cmd_seq.classify(cmd.client_id, cmd.seq)
         if arrival is Arrival.OLD:
+            self.refused_since_good += cmd.kind == Kind.COMMAND
             self.stats.bump(Counter.CMD_REORDERED)
             return
         if skipped:
@@ -381,6 +389,7 @@ class DaqServer:
     def _apply(self, cmd: CommandFrame, now_ns: int) -> None:
         t_s = now_ns * 1e-9
         self.watchdog.feed(t_s)
+        self.refused_since_good = 0
         self.faults &= ~(Fault.WATCHDOG | Fault.LINK_DOWN)
         self._ack_cmd_seq = cmd.seq
         if cmd.echo_sample_time_ns:

@@ -44,9 +44,12 @@ def backend_factory(cfg: DaqServerConfig) -> Callable[[float], DaqBackend]:
     return make
 
 
+LOG_FORMAT = "[%(levelname)s] [%(created).6f] [daq_server]: %(message)s"
+"""Log lines as ROS 2 prints them: level, wall time in seconds since the epoch, name."""
+
+
 def _setup_logging(level: str) -> None:
-    logging.basicConfig(level=getattr(logging, level.upper(), logging.INFO), stream=sys.stderr,
-                        format="[%(levelname)s] [daq_server] %(message)s")
+    logging.basicConfig(level=getattr(logging, level.upper(), logging.INFO), stream=sys.stderr, format=LOG_FORMAT)
 
 
 def parse_standalone(argv: list[str]) -> DaqServerConfig:
