@@ -8,6 +8,7 @@ import re
 import sys
 import time
 
+import matplotlib.image as plt_image
 import mujoco
 import numpy as np
 import pytest
@@ -22,6 +23,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from g2p_common.leg_geometry import LegGeometry, TendonRouting, foot_positions, leg_points, tendon_paths
 from g2p_common.names import JOINT_NAMES, LEGS, TENDON_NAMES, TENDONS_PER_LEG
 from g2p_common.timeutil import ns_to_stamp, stamp_to_ns
+from g2p_learner import visualizer_render
 from g2p_learner.markers import (
     NS_ACTUAL,
     NS_DESIRED,
@@ -239,6 +241,14 @@ def test_markers_of_a_lockstep_run_decode_in_rosbags_and_are_fk_of_the_angles(pr
     assert worst <= 1e-9, worst
     assert any(mk.ns == NS_ACTUAL for m in markers for mk in m.markers), "the foot trails are recorded"
 
+    # The renderer draws the last state, the one rosbags read last.
+    snap = visualizer_render.snapshot(bag)
+    assert snap.stamp_ns == stamps[-1]
+    assert np.array_equal(points_of(snap.markers[(NS_FEET, 0)]), foot_positions(angles[stamps[-1]]))
+    png = visualizer_render.render(snap, tmp_path / "markers.png")
+    img = plt_image.imread(png)
+    assert img.shape[0] > 300 and float(np.std(img[..., :3])) > 0.02, "the picture is blank"
+
     # The same joint states played back through replay give the same markers.
     replayed: list[MarkerArray] = []
     vis2 = procs.start([PY, "-m", "g2p_learner.visualizer_node"], name="visualizer_replay")
@@ -309,3 +319,9 @@ def test_foxglove_layout_panels_and_topics_exist():
         assert {f"/g2p/desired.position[{j}]", f"/quad/joint_states.position[{j}]"} <= plotted
     assert {f"/quad/tendon_state.tension[{k}]" for k in range(len(TENDON_NAMES))} <= plotted
     assert "/g2p/trial_result.rmse_mean" in plotted
+
+
+def test_render_says_why_without_markers(tmp_path, capsys):
+    assert visualizer_render.main([str(tmp_path / "nothing"), "--out", str(tmp_path / "x.png")]) == 1
+    assert "visualizer_render:" in capsys.readouterr().err
+    assert not (tmp_path / "x.png").exists()
