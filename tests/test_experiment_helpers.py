@@ -12,7 +12,15 @@ import pytest
 from conftest import REPO
 
 from g2p_learner import experiment as ex
-from g2p_learner.progress import MODE_BABBLE, MODE_IDLE, MODE_REFINE, LineWriter, ProgressState, SpeedMeter
+from g2p_learner.progress import (
+    MODE_BABBLE,
+    MODE_IDLE,
+    MODE_REFINE,
+    LineWriter,
+    ProgressState,
+    SpeedMeter,
+    format_duration,
+)
 
 CONFIG = REPO / "config"
 
@@ -174,6 +182,35 @@ def test_progress_line_through_a_run():
     assert s.phase() == "idle" and "last RMSE 2.41 deg (trial 1)" in s.render()
     s.on_activation(MODE_REFINE, 2, 341.0)
     assert "trial 2/15" in s.render()
+
+
+def test_progress_line_gives_robot_time_left_and_a_wall_estimate_from_the_speed_so_far():
+    # 300 s of babbling and 15 trials of 20 s: 600 s of robot time in all.
+    s = ProgressState(trials_total=15, babble_s=300, trial_s=20)
+    assert s.robot_left_s() is None and "left" not in s.render(0.0)
+    s.sim_s = 10.0
+    s.on_activation(MODE_BABBLE, 0, 10.0, wall_s=100.0)
+    assert s.robot_left_s() == 600.0 and s.wall_left_s(100.5) is None  # no speed measured yet
+    s.sim_s = 130.0  # 120 s of robot time in 10 s of wall time: 12x
+    assert s.robot_left_s() == 480.0
+    assert s.wall_left_s(110.0) == pytest.approx(40.0)
+    assert s.render(110.0).endswith("| left 480 s robot, ~40 s wall")
+    # Training after babbling: robot time stands still, the wall clock goes on, the estimate grows.
+    s.on_activation(MODE_IDLE, 0, 310.0, wall_s=125.0)
+    assert s.robot_left_s() == 300.0 and s.wall_left_s(150.0) == pytest.approx(300.0 * 50.0 / 300.0)
+    s.on_activation(MODE_REFINE, 1, 320.0, wall_s=150.0)
+    s.sim_s = 330.0
+    assert s.robot_left_s() == 290.0
+    s.on_activation(MODE_IDLE, 0, 340.0, wall_s=155.0)
+    assert s.robot_left_s() == 280.0  # retraining after trial 1
+    s.on_activation(MODE_REFINE, 15, 900.0, wall_s=400.0)
+    s.sim_s = 920.0
+    assert s.robot_left_s() == 0.0 and s.render(400.0).endswith("| left 0 s robot, ~0 s wall")
+    assert [format_duration(x) for x in (44.6, 200, 3725)] == ["45 s", "3 min 20 s", "1 h 02 min"]
+    # Without the run's totals there is nothing to count down.
+    bare = ProgressState()
+    bare.on_activation(MODE_BABBLE, 0, 0.0, wall_s=0.0)
+    assert bare.robot_left_s() is None and "left" not in bare.render(5.0)
 
 
 def test_speed_meter_and_line_writer():

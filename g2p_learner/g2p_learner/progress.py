@@ -1,4 +1,4 @@
-"""One progress line for a running experiment: phase, trial k/N, last RMSE, sim/wall speed.
+"""One progress line for a running experiment: phase, trial k/N, last RMSE, speed, time left.
 
     python -m g2p_learner.progress --trials 15 [--babble-s 300] [--trial-s 20] [--plain]
 
@@ -6,7 +6,13 @@ A small node that only listens: ``/clock`` (robot time), ``/quad/activation`` (t
 mode and trial number at each tick) and ``/g2p/trial_result``. On a terminal it rewrites one
 line in place (``\\r``) a few times a second, e.g.::
 
-    [g2p] refine trial 3/15  12.4/20 s | last RMSE 2.41 deg (trial 2) | sim 342 s, 11.8x wall
+    [g2p] refine trial 3/15 12.4/20 s | last RMSE 2.41 deg (trial 2) | sim 342 s, 11.8x wall
+        | left 247 s robot, ~1 min 10 s wall
+
+The robot time left is the run's (babbling plus every trial) less what has run; the wall
+time left is that divided by the speed measured so far over the whole run, from the first
+babbling tick (training pauses included, since they cost wall time too), so it settles as
+the run goes on. Trial numbers count on across refine calls, as the learner numbers them.
 
 Elsewhere (``--plain``, or output to a file or pipe) it prints a full line whenever the phase
 or trial changes and every ``--plain-every-s`` seconds. The per-tick topics are taken as
@@ -48,13 +54,17 @@ class ProgressState:
     last_result_trial: int = 0
     last_rmse_deg: float | None = None
     speed: float | None = None
+    run_start_wall_s: float | None = None
+    """Wall time of the first babbling tick seen (the start of the run's robot time)."""
 
-    def on_activation(self, mode: int, trial: int, stamp_s: float) -> None:
-        """Take the newest activation message (mode and trial of the learner)."""
+    def on_activation(self, mode: int, trial: int, stamp_s: float, wall_s: float | None = None) -> None:
+        """Take the newest activation message (mode and trial of the learner), seen at ``wall_s``."""
         if mode != self.mode or (mode == MODE_REFINE and trial != self.trial):
             self.phase_start_sim_s = stamp_s
             if mode in (MODE_BABBLE, MODE_REFINE):
                 self.last_active_mode = mode
+            if mode == MODE_BABBLE and self.run_start_wall_s is None and wall_s is not None:
+                self.run_start_wall_s = wall_s
         self.mode, self.trial = mode, trial
         if mode == MODE_REFINE:
             self.last_trial = trial
@@ -80,8 +90,50 @@ class ProgressState:
             return f"retraining after trial {self.last_trial}"
         return "idle"
 
-    def render(self) -> str:
-        """The progress line (without line ending)."""
+    def _elapsed_s(self) -> float:
+        if self.sim_s is None or self.phase_start_sim_s is None:
+            return 0.0
+        return max(0.0, self.sim_s - self.phase_start_sim_s)
+
+    def total_robot_s(self) -> float:
+        """Robot time of the whole run: babbling plus every trial (0 if unknown)."""
+        return self.babble_s + self.trials_total * self.trial_s
+
+    def robot_done_s(self) -> float | None:
+        """Robot time of the run done so far (babbling and trials); None before babbling."""
+        if self.last_active_mode is None:
+            return None
+        babbled = self.babble_s
+        if self.mode == MODE_BABBLE:
+            babbled = min(self._elapsed_s(), self.babble_s) if self.babble_s > 0 else self._elapsed_s()
+        if self.last_trial == 0 and self.mode != MODE_REFINE:
+            return babbled
+        if self.mode == MODE_REFINE:
+            return babbled + (self.trial - 1) * self.trial_s + min(self._elapsed_s(), self.trial_s)
+        return babbled + self.last_trial * self.trial_s
+
+    def robot_left_s(self) -> float | None:
+        """Robot time left in the run; None while unknown (no totals given, or not started)."""
+        done = self.robot_done_s()
+        if done is None or self.total_robot_s() <= 0:
+            return None
+        return max(0.0, self.total_robot_s() - done)
+
+    def wall_left_s(self, wall_s: float | None) -> float | None:
+        """Estimate of the wall time left: robot time left over the run's speed so far.
+
+        None until at least one robot second and one wall second have passed.
+        """
+        left, done = self.robot_left_s(), self.robot_done_s()
+        if left is None or done is None or wall_s is None or self.run_start_wall_s is None:
+            return None
+        spent = wall_s - self.run_start_wall_s
+        if done < 1.0 or spent < 1.0:
+            return None
+        return left * spent / done
+
+    def render(self, wall_s: float | None = None) -> str:
+        """The progress line (without line ending); ``wall_s`` (monotonic) gives the wall-time estimate."""
         parts = ["[g2p]", self.phase()]
         elapsed = None
         if self.sim_s is not None and self.phase_start_sim_s is not None:
@@ -100,7 +152,22 @@ class ProgressState:
             line += " | last RMSE -"
         sim = f"sim {self.sim_s:.0f} s" if self.sim_s is not None else "no /clock yet"
         speed = f", {self.speed:.1f}x wall" if self.speed is not None else ""
-        return f"{line} | {sim}{speed}"
+        line = f"{line} | {sim}{speed}"
+        left = self.robot_left_s()
+        if left is not None:
+            eta = self.wall_left_s(wall_s)
+            line += f" | left {left:.0f} s robot" + (f", ~{format_duration(eta)} wall" if eta is not None else "")
+        return line
+
+
+def format_duration(seconds: float) -> str:
+    """A wall-time estimate for people: ``45 s``, ``3 min 20 s``, ``1 h 05 min``."""
+    s = max(0, round(seconds))
+    if s < 60:
+        return f"{s} s"
+    if s < 3600:
+        return f"{s // 60} min {s % 60:02d} s"
+    return f"{s // 3600} h {s % 3600 // 60:02d} min"
 
 
 class SpeedMeter:
@@ -199,10 +266,11 @@ def make_node(args: argparse.Namespace):
                 clock = self._deserialize(self._clock_raw, self._clock_type)
                 s.sim_s = self._stamp_to_s(clock.clock)
                 s.speed = self.meter.add(time.monotonic(), s.sim_s)
+            now = time.monotonic()
             if self._activation_raw is not None:
                 act = self._deserialize(self._activation_raw, self._activation_type)
-                s.on_activation(int(act.mode), int(act.trial), self._stamp_to_s(act.header.stamp))
-            self.writer.show(s.render(), (s.phase(), s.last_trial, s.results))
+                s.on_activation(int(act.mode), int(act.trial), self._stamp_to_s(act.header.stamp), now)
+            self.writer.show(s.render(now), (s.phase(), s.last_trial, s.results))
 
         def close(self) -> None:
             self.writer.finish()
