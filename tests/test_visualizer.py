@@ -325,3 +325,11 @@ def test_render_says_why_without_markers(tmp_path, capsys):
     assert visualizer_render.main([str(tmp_path / "nothing"), "--out", str(tmp_path / "x.png")]) == 1
     assert "visualizer_render:" in capsys.readouterr().err
     assert not (tmp_path / "x.png").exists()
+
+
+@pytest.mark.ros
+def test_node_refuses_bad_geometry_at_start(procs):
+    vis = procs.start([PY, "-m", "g2p_learner.visualizer_node", "--ros-args", "-p", "thigh_length_m:=-0.1"],
+                      name="visualizer")
+    assert vis.wait(60) == 2
+    assert "thigh_length_m must be a length in (0, 10) m, got -0.1" in procs.output(vis)

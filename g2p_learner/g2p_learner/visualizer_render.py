@@ -30,6 +30,7 @@ from g2p_learner.bag_reader import Bag, BagError, decode
 from g2p_learner.markers import NS_DESIRED
 
 MARKERS_TOPIC = "/quad/markers"
+_PT_PER_M = 600.0  # line widths and sphere sizes: marker scale (m) to points at the figure's size
 
 
 class RenderError(ValueError):
@@ -117,7 +118,7 @@ def _draw(ax: Any, markers: dict[tuple[str, int], Any], three_d: bool) -> list[n
     for m in sorted(markers.values(), key=lambda m: _ORDER.get(m.type, 9)):
         pts = _points(m)
         xy = pts if three_d else pts[:, [0, 2]]
-        width_pt = max(0.6, 900.0 * float(m.scale.x))  # metres to points at the figure's scale
+        width_pt = max(0.6, _PT_PER_M * float(m.scale.x))  # metres to points at the figure's scale
         if m.type == Marker.CUBE:
             faces = _box_faces(m)
             seen.extend(faces)
@@ -139,7 +140,7 @@ def _draw(ax: Any, markers: dict[tuple[str, int], Any], three_d: bool) -> list[n
             seen.append(pts)
         elif m.type == Marker.SPHERE_LIST and len(pts):
             extra = {"depthshade": False} if three_d else {}
-            ax.scatter(*xy.T, s=(900.0 * float(m.scale.x)) ** 2 / 2, color=_rgba(m.color), zorder=5, **extra)
+            ax.scatter(*xy.T, s=(_PT_PER_M * float(m.scale.x)) ** 2 / 2, color=_rgba(m.color), zorder=5, **extra)
             seen.append(pts)
     return seen
 
@@ -170,6 +171,7 @@ def render(snap: Snapshot, out: Path, title: str | None = None) -> Path:
     ax3.set_ylabel("y (m)")
     ax3.set_zlabel("z (m)")
     ax3.set_title("perspective")
+    ax3.tick_params(labelsize=6)
     ax2 = fig.add_subplot(1, 2, 2)
     _draw(ax2, snap.markers, False)
     ax2.set_aspect("equal")
@@ -186,11 +188,11 @@ def render(snap: Snapshot, out: Path, title: str | None = None) -> Path:
               Line2D([], [], color=(0.9, 0.1, 0.1), lw=1.5, label="tendon, max tension"),
               Line2D([], [], color=(0.1, 0.7, 0.25), lw=1.5, label="desired foot path (last cycle)"),
               Line2D([], [], color=(0.5, 0.5, 0.5), lw=1.5, alpha=0.7, label="measured foot trail (last cycle)")]
-    fig.legend(handles=legend, loc="lower center", ncol=4, fontsize=7, frameon=False)
+    fig.legend(handles=legend, loc="lower center", ncol=4, fontsize=7, frameon=False, bbox_to_anchor=(0.5, 0.0))
     stamp_s = snap.stamp_ns / 1e9
     fig.suptitle(title or f"/quad/markers at {stamp_s:.2f} s of robot time (frame "
                  f"'{next(iter(snap.markers.values())).header.frame_id}')", fontsize=9)
-    fig.subplots_adjust(left=0.02, right=0.98, top=0.9, bottom=0.14, wspace=0.1)
+    fig.subplots_adjust(left=0.02, right=0.98, top=0.9, bottom=0.2, wspace=0.1)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out)
     plt.close(fig)
