@@ -71,6 +71,7 @@ class ExperimentSettings:
     task: str = "trot"
     clock_mode: str = "lockstep"
     timeout_factor: float = 4.0
+    markers: bool = True  # run the visualizer and record /quad/markers
 
     def validate(self) -> None:
         if not (math.isfinite(self.babble_s) and 0 < self.babble_s <= 3600):

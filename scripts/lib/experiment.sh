@@ -6,7 +6,8 @@
 #   g2p_exp_parse_args "$@"       options -> G2P_OPT_* (the rest in G2P_EXTRA_ARGS)
 #   g2p_exp_prepare NAME          set-up, settings, results folder, logs, traps, ROS domain
 #   g2p_exp_start_graph [-p ...]  recorder, sim_driver, tension_controller, trajectory_generator,
-#                                 learner (extra words: learner parameter overrides), progress line
+#                                 learner (extra words: learner parameter overrides), visualizer
+#                                 (unless --no-markers), progress line
 #   g2p_exp_babble                /g2p/babble for G2P_BABBLE_S s
 #   g2p_exp_refine N              /g2p/refine for N trials of G2P_TRIAL_S s
 #   g2p_exp_param_set NODE NAME VALUE   ros2 param set, failing loudly if refused
@@ -28,6 +29,7 @@ Options (each also an environment variable; defaults from config/experiment.yaml
   --out DIR          results folder; must not exist or be empty     (G2P_OUT)
                      default: results/<UTC time stamp>/ in the repository
   --timeout-factor F wall seconds allowed per second of robot time  (G2P_TIMEOUT_FACTOR)
+  --no-markers       do not run the visualizer nor record /quad/markers (G2P_MARKERS=false)
   --no-setup         do not run scripts/setup.sh first (the workspace must be built)
   -h, --help         this text
 Two runs at once do not disturb each other: each takes a free ROS_DOMAIN_ID (locked;
@@ -42,7 +44,7 @@ g2p_exp_parse_args() {
   G2P_EXTRA_ARGS=()
   local v
   # Environment variables first, flags override them.
-  for v in BABBLE_S TRIALS TRIAL_S SEED TASK TIMEOUT_FACTOR CLOCK_MODE; do
+  for v in BABBLE_S TRIALS TRIAL_S SEED TASK TIMEOUT_FACTOR CLOCK_MODE MARKERS; do
     local name="G2P_$v"
     if [ -n "${!name:-}" ]; then G2P_SETS+=("$(tr '[:upper:]' '[:lower:]' <<<"$v")=${!name}"); fi
   done
@@ -53,6 +55,7 @@ g2p_exp_parse_args() {
         local key=${1#--}; key=${key//-/_}
         G2P_SETS+=("$key=$2"); shift 2 ;;
       --realtime) G2P_SETS+=("clock_mode=realtime"); shift ;;
+      --no-markers) G2P_SETS+=("markers=false"); shift ;;
       --out) [ $# -ge 2 ] || g2p_die "--out needs a folder"; G2P_OUT=$2; shift 2 ;;
       --no-setup) G2P_OPT_SETUP=0; shift ;;
       -h|--help) G2P_OPT_HELP=1; shift ;;
@@ -126,10 +129,11 @@ g2p_exp_start_graph() {
   local learner_overrides=("$@")
   local sim=(-p use_sim_time:=true)
   # The recorder first, so that it records the whole run from the first tick.
-  local pf
+  local pf topics=$G2P_RECORD_TOPICS
+  [ "$G2P_MARKERS" != True ] || topics+=",/quad/markers"
   mapfile -t pf < <(_g2p_params_file recorder)
   g2p_start recorder ros2 run g2p_learner recorder --ros-args "${pf[@]}" "${sim[@]}" \
-    -p "output:=$G2P_OUT/bag" -p "topics:=[${G2P_RECORD_TOPICS//,/, }]"
+    -p "output:=$G2P_OUT/bag" -p "topics:=[${topics//,/, }]"
   # The sim driver is the clock (it publishes /clock), so it alone runs on wall time.
   mapfile -t pf < <(_g2p_params_file sim_driver)
   g2p_start sim_driver ros2 run quad_sim_driver sim_driver --ros-args "${pf[@]}" \
@@ -145,7 +149,13 @@ g2p_exp_start_graph() {
   mapfile -t pf < <(_g2p_params_file learner)
   g2p_start learner ros2 run g2p_learner learner --ros-args "${pf[@]}" "${sim[@]}" \
     -p "seed:=$G2P_SEED" -p "trial_duration:=$G2P_TRIAL_S" -p "checkpoint_dir:=$G2P_OUT/maps" "${lp[@]}"
-  g2p_say "started recorder, sim_driver, trajectory_generator, tension_controller, learner; waiting for their services"
+  local started="recorder, sim_driver, trajectory_generator, tension_controller, learner"
+  if [ "$G2P_MARKERS" = True ]; then
+    mapfile -t pf < <(_g2p_params_file visualizer)
+    g2p_start visualizer ros2 run g2p_learner visualizer --ros-args "${pf[@]}" "${sim[@]}"
+    started+=", visualizer"
+  fi
+  g2p_say "started $started; waiting for their services"
   g2p_wait_services 120 /g2p/babble /g2p/refine /quad/reset
   # One progress line on this terminal while the run goes on.
   local plain=()
@@ -200,7 +210,7 @@ g2p_exp_param_set() {
 # Stop the graph (recorder last: it closes the bag), write the report, check the folder.
 g2p_exp_finish() {
   local rc_name
-  for rc_name in progress learner tension_controller trajectory_generator sim_driver recorder; do
+  for rc_name in progress learner tension_controller trajectory_generator sim_driver visualizer recorder; do
     g2p_stop "$rc_name"
   done
   [ -f "$G2P_OUT/bag/metadata.yaml" ] || g2p_die "the recorder left no bag at $G2P_OUT/bag (log: $G2P_LOG_DIR/recorder.log)"
