@@ -368,8 +368,7 @@ def parse_spec(raw: Any) -> Spec:
     if not isinstance(name, str):
         raise SpecError(f"name: expected text, got {name!r}")
     trials = curriculum(fixed["curriculum"])["trials"]
-    by, trial, deg = _report(raw.get("report"), axes, trials)
-    spec = Spec(seeds, fixed, axes, sampling, samples, sample_seed, by, trial, deg, name)
+    spec = Spec(seeds, fixed, axes, sampling, samples, sample_seed, "seed", trials, 1.5, name)
     points = list(_points(spec))
     if len(points) * len(seeds) > MAX_CELLS:
         raise SpecError(f"axes: {len(points) * len(seeds)} cells, more than {MAX_CELLS}")
@@ -390,7 +389,8 @@ def parse_spec(raw: Any) -> Spec:
         if c not in seen:
             seen.add(c)
             check_cell_settings(s)
-    return spec
+    by, trial, deg = _report(raw.get("report"), axes, trials)
+    return dataclasses.replace(spec, report_by=by, threshold_trial=trial, threshold_deg=deg)
 
 
 def load_spec(path: str | Path) -> Spec:
