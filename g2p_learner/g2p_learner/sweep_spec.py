@@ -110,12 +110,17 @@ def learner_config(seed: int, settings: Mapping[str, Any]):
 
     items = dict(settings)
     preset = items.pop("preset", None)
-    base = LearnerConfig(seed=seed)
-    pairs = [f"{name}={_text(value)}" for name, value in items.items()]
-    if preset is not None:
-        if not hasattr(base, "preset"):
+    if preset is None:
+        base = LearnerConfig(seed=seed)
+    else:
+        for_preset = getattr(LearnerConfig, "for_preset", None)
+        if for_preset is None:
             raise SpecError("learner.preset: this learner has no presets")
-        pairs.insert(0, f"preset={_text(preset)}")
+        try:
+            base = for_preset(str(preset), seed=seed)
+        except (KeyError, ValueError) as exc:
+            raise SpecError(f"learner.preset: {exc}") from None
+    pairs = [f"{name}={_text(value)}" for name, value in items.items()]
     try:
         return pipeline._apply(base, pairs)
     except SystemExit as exc:  # the --set parser's way of refusing a name
