@@ -1,6 +1,6 @@
 """Sweeps on Ray: the smoke SPEC's rows and report, a rerun that skips done cells, resuming
-after a kill with a changed SPEC whose new cells partly fail, the same numbers without Ray,
-and SPECs refused before anything runs.
+after a kill with a changed SPEC whose new cells partly fail, a worker killed (retried once,
+then its cell failed), the same numbers without Ray, and SPECs refused before anything runs.
 
 Every sweep here is a real ``python -m g2p_learner.sweep`` process with a real local Ray
 (started and stopped by the command) running real in-process curricula (MuJoCo + learner).
@@ -154,6 +154,46 @@ def test_resume_after_kill_with_failing_new_cells(procs, tmp_path):
     assert "ran 5 cells (2 failed) of 6" in log
 
 
+def _cell_workers(session_pid: int) -> set[int]:
+    """Ray worker processes of a sweep (same session) that are running a cell."""
+    out = set()
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                if os.getsid(int(entry)) != session_pid:
+                    continue
+                cmd = Path(f"/proc/{entry}/cmdline").read_bytes()
+            except OSError:
+                continue
+            if cmd.startswith(b"ray::run_cell"):
+                out.add(int(entry))
+    return out
+
+
+def test_dead_worker_retried_once_then_cell_failed(procs, tmp_path):
+    spec = _spec_file(tmp_path, "two.yaml", {"seeds": [1, 2], "axes": {"plant.mass_scale": [1.0]}})
+    out = tmp_path / "out"
+    sweep = procs.start([*SWEEP, str(spec), "--out", str(out), "--workers", "1", "--quiet", "--no-report"],
+                        name="sweep-workers-killed", cwd=REPO)
+    killed: set[int] = set()
+
+    def kill_next_worker() -> None:
+        (pid,) = wait_for(lambda: _cell_workers(sweep.pid) - killed or sweep.poll() is not None, 120,
+                          "a worker running a cell")
+        killed.add(pid)
+        os.kill(pid, signal.SIGKILL)
+
+    kill_next_worker()  # seed 1's first try: Ray retries it on another worker, which finishes it
+    wait_for(lambda: read_rows(out / "results.csv") or sweep.poll() is not None, 180, "seed 1's row")
+    kill_next_worker()  # seed 2, first try
+    kill_next_worker()  # and its retry: the cell is recorded as failed
+    assert sweep.wait(120) == 0, procs.output(sweep)
+    rows = {r["settings"]["seed"]: r for r in read_rows(out / "results.csv")}
+    assert rows[1]["status"] == "ok" and rows[1]["rmse_deg"]
+    assert rows[2]["status"] == "failed" and "after one retry" in rows[2]["error"], rows[2]["error"]
+    assert "ran 2 cells (1 failed) of 2" in procs.output(sweep)
+
+
 @pytest.mark.parametrize(("changes", "field"), [
     ({"seedz": [1]}, "seedz"),
     ({"seeds": []}, "seeds"),
@@ -165,6 +205,7 @@ def test_resume_after_kill_with_failing_new_cells(procs, tmp_path):
     ({"task": {"period": 2.0}}, "task.period"),
     ({"learner": {"hiddn": 64}}, "hiddn"),
     ({"learner": {"hidden": "many"}}, "learner"),
+    ({"learner": {"preset": "fastest"}}, "learner.preset"),
     ({"curriculum": {"trials": 0, "babble_s": 10}}, "curriculum.trials"),
     ({"curriculum": {"babble": 10}}, "curriculum.babble"),
     ({"axes": {"plant.mass_scale": 1.2}}, "axes.plant.mass_scale"),

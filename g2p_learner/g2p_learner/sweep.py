@@ -34,9 +34,16 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from g2p_learner.sweep_cell import run_cell
-from g2p_learner.sweep_results import ResultsFile, latest_by_key, read_rows, setting_columns
-from g2p_learner.sweep_spec import Cell, Spec, SpecError, cells, load_spec
+# One core per cell: the numeric libraries' thread pools are sized when they load, so this
+# comes before numpy and torch are imported; Ray workers get the same (see start_ray), and a
+# cell gives the same numbers in this process and on a worker.
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+for _name in THREAD_VARS:
+    os.environ.setdefault(_name, "1")
+
+from g2p_learner.sweep_cell import run_cell  # noqa: E402
+from g2p_learner.sweep_results import ResultsFile, latest_by_key, read_rows, setting_columns  # noqa: E402
+from g2p_learner.sweep_spec import Cell, Spec, SpecError, cells, load_spec  # noqa: E402
 
 SPEC_COPY = "spec.yaml"
 OBJECT_STORE_BYTES = 128 * 1024 * 1024  # cells pass small dicts; the store's default is 30% of RAM
@@ -126,7 +133,8 @@ def start_ray(workers: int | None, address: str | None) -> float:
     import ray
 
     t0 = time.perf_counter()
-    quiet = {"log_to_driver": False, "logging_level": logging.WARNING}
+    quiet = {"log_to_driver": False, "logging_level": logging.WARNING,
+             "runtime_env": {"env_vars": {n: os.environ[n] for n in THREAD_VARS}}}
     if address:
         ray.init(address=address, **quiet)
     else:
