@@ -333,4 +333,13 @@ def test_unusable_stamps_take_the_step_from_the_clock_and_are_counted(kind):
               "backwards": [t - 2 * DT * (k % 2) for k, t in enumerate(times)]}[kind]
     unstamped, n_unusable = _integral_after(stamps, times)
     np.testing.assert_allclose(unstamped, stamped)  # the integral still integrates
-    assert n_unusable == (20 if kind == "zero" else 10)
+    assert n_unusable == (19 if kind == "zero" else 10)  # a first zero stamp is a simulation's first tick
+
+
+def test_a_stamp_stream_from_zero_steps_on_the_stamps_whatever_the_clock_says():
+    """A simulation's ticks are stamped 0, 0.01, ...; the node's /clock may lag behind them."""
+    stamps = [k * DT for k in range(20)]
+    reference, _ = _integral_after(stamps, stamps)
+    lagging, n_unusable = _integral_after(stamps, [0.0] * 5 + stamps[5:])  # no /clock yet for 5 ticks
+    np.testing.assert_allclose(lagging, reference)
+    assert n_unusable == 0

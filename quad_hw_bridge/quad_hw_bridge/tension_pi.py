@@ -270,7 +270,7 @@ class TensionController:
         self.tension_n: np.ndarray | None = None
         self._last_activation_s: float | None = None
         self._last_now_s: float | None = None  # caller's clock at the last step
-        self._last_stamp_s: float | None = None  # newest non-zero stamp seen since the last (re)start
+        self._last_stamp_s: float | None = None  # the stamp stream's latest since the last (re)start
         self._stamp_chain = False  # the last step had a usable stamp
         self.tripped = True  # no activation yet: outputs are zero
 
@@ -331,9 +331,10 @@ class TensionController:
             now_s: the caller's clock: the watchdog compares it with the last good activation's
                 arrival, and its differences give the PI's dt when ``step_s`` cannot.
             step_s: the stamp of this control step (the activation's): while stamps move
-                forward, their differences give the PI's dt. A stamp that is zero, repeated or
-                going backwards is counted (``stamps_unusable``) and the step taken from
-                ``now_s`` instead. None: the step is taken from ``now_s``, uncounted.
+                forward, their differences give the PI's dt. A stamp that is zero (but the
+                first after a (re)start), repeated or going backwards is counted
+                (``stamps_unusable``) and the step taken from ``now_s`` instead. None: the step
+                is taken from ``now_s``, uncounted.
 
         Without a good activation yet, or after the watchdog tripped, the output is zero and
         the integrators are reset; only a good activation received after the trip restarts
@@ -347,11 +348,13 @@ class TensionController:
         usable = False
         prev_stamp_s = self._last_stamp_s
         if step_s is not None:
-            usable = step_s > 0 and (self._last_stamp_s is None or step_s > self._last_stamp_s)
+            # The first stamp after a (re)start may be zero (a simulation's first tick); after it, a
+            # zero stamp is an unstamped message, and one going back starts a new stream from there.
+            usable = step_s >= 0 and (prev_stamp_s is None or step_s > prev_stamp_s)
             if not usable:
                 self.counters.stamps_unusable += 1
-            if step_s > 0:
-                self._last_stamp_s = step_s  # a stamp going back starts a new stream from there
+            if usable or step_s > 0:
+                self._last_stamp_s = step_s
         if self.tripped or self._last_now_s is None:
             dt = self.nominal_dt_s  # a (re)start
         elif usable and self._stamp_chain:
