@@ -230,8 +230,9 @@ def test_markers_of_a_lockstep_run_decode_in_rosbags_and_are_fk_of_the_angles(pr
     markers = msgs["/quad/markers"]
     assert len(markers) >= 60 and counts["/quad/markers"] == len(markers)
     stamps = [stamp_to_ns(m.markers[0].header.stamp) for m in markers]
-    assert np.diff(stamps).min() >= 1e9 / 30 - 1, "at most 30 Hz of robot time"
-    assert (stamps[-1] - stamps[0]) / (len(stamps) - 1) < 1.5e9 / 30, "about 30 Hz of robot time"
+    period_ns = (stamps[-1] - stamps[0]) / (len(stamps) - 1)
+    assert 1e9 / 30 <= period_ns < 1.1e9 / 30, "30 Hz of robot time (a few lost on a loaded machine)"
+    assert np.diff(stamps).min() >= 1e9 / 30 - 10_000_000, "never two within a sample period less a tick"
     worst = 0.0
     for m in markers:
         assert {mk.header.frame_id for mk in m.markers} == {"quad"}
@@ -257,7 +258,8 @@ def test_markers_of_a_lockstep_run_decode_in_rosbags_and_are_fk_of_the_angles(pr
         wait_for(lambda: tn.node.count_publishers("/quad/markers"), 60, "the visualizer")
         wait_for(lambda: tn.node.count_subscribers("/quad/joint_states"), 60, "the visualizer's subscription")
         play = procs.start([PY, "-m", "g2p_learner.replay_node", "--ros-args", "-p", f"bag:={bag}",
-                            "-p", "topics:=[/quad/joint_states, /quad/tendon_state]", "-p", "rate:=2.0"],
+                            "-p", "topics:=[/quad/joint_states, /quad/tendon_state]", "-p", "rate:=2.0",
+                            "-p", "wait_for_subscribers:=true", "-p", "delay:=0.5"],
                            name="replay")
         wait_for(lambda: play.poll() is not None, 120, "the replay to finish")
         time.sleep(0.5)
@@ -333,3 +335,19 @@ def test_node_refuses_bad_geometry_at_start(procs):
                       name="visualizer")
     assert vis.wait(60) == 2
     assert "thigh_length_m must be a length in (0, 10) m, got -0.1" in procs.output(vis)
+
+
+def test_markers_are_paced_on_a_grid_of_robot_time():
+    scene = MarkerScene(LegGeometry(), SceneSettings(sample_period_s=1 / 30))
+    q = np.zeros(8)
+    drawn = []
+    for k in range(301):  # 3 s of 10 ms ticks
+        if scene.due(k * 10_000_000):
+            scene.update(k * 10_000_000, q, window_s=1.0)
+            drawn.append(k)
+    assert len(drawn) == 91, drawn  # 30 Hz, not one every fourth tick (25 Hz)
+    assert set(np.diff(drawn)) == {3, 4}
+    # After a gap (the simulation paused) the grid starts again at the next state.
+    assert scene.due(10_000_000_000)
+    scene.update(10_000_000_000, q, window_s=1.0)
+    assert not scene.due(10_030_000_000) and scene.due(10_040_000_000)

@@ -233,7 +233,11 @@ class MarkerScene:
         Returns:
             the scene's MarkerArray (the same object each call, refilled).
         """
-        self._next_sample_ns = stamp_ns + self._sample_ns
+        # On a grid of sample periods (30 Hz of 10 ms ticks is 30 Hz, not one every 4 ticks),
+        # started afresh after a gap of more than a period.
+        nxt = self._next_sample_ns
+        nxt = stamp_ns if nxt is None or stamp_ns - nxt >= self._sample_ns else nxt
+        self._next_sample_ns = nxt + self._sample_ns
         pts = leg_points(q, self.geometry)
         self.actual.append(stamp_ns, pts[:, 2])
         stamp = Time(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
