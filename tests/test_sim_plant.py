@@ -30,7 +30,7 @@ def test_model_loads_with_contract_names():
     for name in TENDON_NAMES:
         assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TENDON, name) >= 0, name
         assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name) >= 0, name
-    assert model.opt.timestep == pytest.approx(0.001)
+    assert model.opt.timestep == pytest.approx(0.002)
 
 
 def test_committed_model_matches_generator():
@@ -134,6 +134,28 @@ def test_tension_follows_voltage_after_delay_and_lag():
     _run(plant, v, 1.0)
     tension = plant.read().tension[1]
     assert tension == pytest.approx(4.0 * NEWTON_PER_VOLT, abs=0.5)
+
+
+@pytest.mark.parametrize("physics_dt_s", [0.001, 0.002])
+@pytest.mark.parametrize("delay_s", [0.0, 0.003, 0.0045])
+def test_motor_lag_exact_when_a_command_arrives_inside_a_step(physics_dt_s, delay_s):
+    """The motors' first-order lag ends each tick where a switch at the exact arrival leaves it."""
+    plant = QuadPlant(PlantConfig(seed=0, physics_dt_s=physics_dt_s, command_delay_s=delay_s))
+    plant.reset(MID_POSE)
+    m = plant.model
+    lag_s = m.actuator_dynprm[0, 0]
+    first, second = np.full(12, 3.0), np.linspace(0.0, 6.0, 12)
+    plant.write(first)
+    plant.step(0.01)
+    expected = first * (1.0 - math.exp(-(0.01 - delay_s) / lag_s))
+    assert np.allclose(plant.data.act[m.actuator_actadr[plant._actuator_id]], expected, rtol=1e-9, atol=1e-12)
+    plant.write(second)
+    plant.step(0.01)
+    decay = math.exp(-(0.01 - delay_s) / lag_s)
+    at_switch = first + (expected - first) * math.exp(-delay_s / lag_s)
+    expected = second + (at_switch - second) * decay
+    assert np.allclose(plant.data.act[m.actuator_actadr[plant._actuator_id]], expected, rtol=1e-9, atol=1e-12)
+    assert np.array_equal(plant.read().command, second)
 
 
 def test_voltage_clamped_and_bad_commands_refused():

@@ -44,6 +44,10 @@ from g2p_common.names import JOINTS_PER_LEG, LEGS, TENDONS_PER_LEG
 
 ASSET_DIR = Path(__file__).resolve().parent / "assets"
 MODEL_PATH = ASSET_DIR / "quad.xml"
+REFERENCE_MODEL_PATH = ASSET_DIR / "quad_reference.xml"
+"""The same robot at a 1 ms step with MuJoCo's island discovery on, kept to check quad.xml against."""
+REFERENCE_PHYSICS_DT_S = 0.001
+"""The physics step quad_reference.xml is run at (s)."""
 
 
 @dataclass(frozen=True)
@@ -67,7 +71,9 @@ class QuadDimensions:
     knee_range_rad: tuple[float, float] = (-0.05, 1.8)
     joint_damping_nms: float = 0.002
     joint_friction_nm: float = 0.004
-    stop_solref: tuple[float, float] = (0.002, 1.0)  # as stiff as a 1 ms step allows
+    # As stiff as the step allows: MuJoCo raises the time constant to two physics steps
+    # (its refsafe rule), 4 ms at the 2 ms step.
+    stop_solref: tuple[float, float] = (0.002, 1.0)
     stop_solimp: tuple[float, float, float] = (0.95, 0.99, 0.001)
     # Tendon routing: wrap cylinder radii (the minimal moment arms), attachment offsets.
     hip_wrap_radius_m: float = 0.012
@@ -95,7 +101,9 @@ class QuadDimensions:
     motor_lag_s: float = 0.006
     cable_slack_max_m: float = 0.012  # how far a spool may pay out beyond the longest path
     spool_margin_m: float = 0.012  # reel-in travel beyond the shortest path (covers stretch)
-    physics_dt_s: float = 0.001
+    # 2 ms: five steps per 10 ms control tick. Away from the hard stops the joint paths match
+    # those of a 1 ms step within 0.01 deg RMS (tests/test_sim_fast_model.py).
+    physics_dt_s: float = 0.002
 
     @property
     def newton_per_volt(self) -> float:
@@ -216,7 +224,7 @@ def _document(dim: QuadDimensions, cable: dict[str, tuple[float, float, float]])
 <mujoco model="g2p_quadruped">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{dim.physics_dt_s}" integrator="implicitfast" gravity="0 0 -9.81">
-    <flag contact="disable"/>
+    <flag contact="disable" island="disable"/>
   </option>
   <visual>
     <global offwidth="960" offheight="720"/>

@@ -11,9 +11,11 @@ stand-in of the hardware bridge and in-process experiments all drive the same ob
 What the plant adds to the rigid-body model (see model.py and the package README):
 
 - Commands: voltages are clamped to the amplifier's range and reach the motors
-  ``command_delay_s`` after ``write`` (rounded to whole physics steps). The amplifier turns
-  volts into current, the motor current into spool force with a first-order lag; the spool
-  has the rotor's inertia and friction; the cable only pulls and stretches a little.
+  ``command_delay_s`` after ``write`` (to the nanosecond: when a command arrives inside a
+  physics step, that step runs the one constant input after which the motors' first-order
+  lag is where the two commands, switched at that instant, would leave it). The amplifier
+  turns volts into current, the motor current into spool force with a first-order lag; the
+  spool has the rotor's inertia and friction; the cable only pulls and stretches a little.
 - Sensing: joint angles are quantised like an incremental encoder (``encoder_ppr`` pulses
   per revolution, x4 decoding) with optional noise; the velocity is the causal estimate a
   hardware bridge computes from those angles (``CausalDifferentiator`` sampled once per
@@ -65,7 +67,7 @@ class PlantConfig:
     """Settings of the simulated plant. Fields marked dynamic may change at run time."""
 
     seed: int = field(default=0, metadata={"doc": "seed of every random choice (noise, initial jitter)"})
-    physics_dt_s: float = field(default=0.001, metadata={"doc": "physics time step (s)"})
+    physics_dt_s: float = field(default=DIMENSIONS.physics_dt_s, metadata={"doc": "physics time step (s)"})
     sample_period_s: float = field(
         default=0.01, metadata={"doc": "period at which read() is called, for the velocity estimate (s)"}
     )
@@ -191,8 +193,13 @@ class QuadPlant(RobotBackend):
         self._dt = cfg.physics_dt_s
         self._dt_ns = round(cfg.physics_dt_s * 1e9)
         self._steps = 0  # physics steps since construction; sim time = steps * dt, never reset
+        # Commands on their way to the motors: (sim time due in ns, volts), in order.
         self._pending: collections.deque[tuple[int, np.ndarray]] = collections.deque()
         self._applied = np.zeros(N_TENDONS)
+        self._lag_s = self._motor_lags(m)
+        self._q_buf = np.empty(N_JOINTS)
+        self._effort_buf = np.empty(m.nv)
+        self._tension_scratch = np.empty(N_TENDONS)
         self._diff = CausalDifferentiator(N_JOINTS, cfg.sample_period_s, cfg.velocity_cutoff_hz)
         self._encoder_res = 2.0 * math.pi / (4 * cfg.encoder_ppr)
         self._last_read: RobotState | None = None
@@ -253,21 +260,25 @@ class QuadPlant(RobotBackend):
     def write(self, voltage: np.ndarray) -> None:
         """Command 12 amplifier voltages (V, contract order); clamped to the amplifier's range.
 
-        The command reaches the motors ``command_delay_s`` later (whole physics steps).
+        The command reaches the motors ``command_delay_s`` later (to the nanosecond, also
+        inside a physics step).
 
         Raises:
             BadArrayError: on a wrong length or a NaN/inf value (nothing is applied).
         """
-        v = np.clip(finite_array(voltage, N_TENDONS, "motor command voltage"), *VOLTAGE_RANGE_V)
-        delay_steps = round(self._cfg.command_delay_s / self._dt)
-        due = self._steps + delay_steps
+        v = np.array(voltage, dtype=np.float64)
+        if v.shape != (N_TENDONS,) or not np.isfinite(v).all():
+            v = finite_array(voltage, N_TENDONS, "motor command voltage")  # raises with the reason
+        np.clip(v, *VOLTAGE_RANGE_V, out=v)
+        delay_ns = round(self._cfg.command_delay_s * 1e9)
+        due_ns = self.time_ns + delay_ns
         # A later write never overtakes an earlier one (the link keeps order).
-        if self._pending and self._pending[-1][0] > due:
-            due = self._pending[-1][0]
-        if delay_steps == 0 and not self._pending:
+        if self._pending and self._pending[-1][0] > due_ns:
+            due_ns = self._pending[-1][0]
+        if delay_ns == 0 and not self._pending:
             self._set_ctrl(v)
         else:
-            self._pending.append((due, v))
+            self._pending.append((due_ns, v))
 
     def step(self, duration_s: float) -> None:
         """Advance the physics by ``duration_s`` (rounded to whole steps).
@@ -280,20 +291,26 @@ class QuadPlant(RobotBackend):
             raise ValueError(f"duration_s must be >= 0, got {duration_s}")
         n = round(duration_s / self._dt)
         end = self._steps + n
-        m, d = self.model, self.data
+        m, d, dt_ns, pending = self.model, self.data, self._dt_ns, self._pending
         warnings_before = self._warning_count()
         while self._steps < end:
-            while self._pending and self._pending[0][0] <= self._steps:
-                self._set_ctrl(self._pending.popleft()[1])
+            now_ns = self._steps * dt_ns
+            while pending and pending[0][0] <= now_ns:
+                self._set_ctrl(pending.popleft()[1])
+            if pending and pending[0][0] < now_ns + dt_ns:
+                self._step_with_arrivals(now_ns)
+                continue
             chunk = end - self._steps
-            if self._pending:
-                chunk = min(chunk, self._pending[0][0] - self._steps)
+            if pending:
+                chunk = min(chunk, (pending[0][0] - now_ns) // dt_ns)
             mujoco.mj_step(m, d, chunk)
             self._steps += chunk
-        while self._pending and self._pending[0][0] <= self._steps:
-            self._set_ctrl(self._pending.popleft()[1])
-        if self._warning_count() != warnings_before or not (
-            np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all() and np.isfinite(d.act).all()
+        now_ns = self._steps * dt_ns
+        while pending and pending[0][0] <= now_ns:
+            self._set_ctrl(pending.popleft()[1])
+        # One sum is non-finite if any entry is (cheaper than three isfinite passes).
+        if self._warning_count() != warnings_before or not math.isfinite(
+            float(d.qpos.sum()) + float(d.qvel.sum()) + float(d.act.sum())
         ):
             raise PhysicsError(
                 f"simulation diverged at t={self.time_s:.3f} s ({self._warning_text()}); call reset()"
@@ -307,16 +324,25 @@ class QuadPlant(RobotBackend):
         if self._last_read is not None and self._last_read.time_s == self.time_s:
             return self._last_read
         d, cfg = self.data, self._cfg
-        q_true = d.qpos[self._joint_qadr]
-        q = q_true + self._rng.normal(0.0, cfg.angle_noise_rad, N_JOINTS) if cfg.angle_noise_rad > 0 else q_true
-        q = np.floor(q / self._encoder_res) * self._encoder_res
+        q = self._q_buf
+        np.take(d.qpos, self._joint_qadr, out=q)
+        if cfg.angle_noise_rad > 0:
+            q += self._rng.normal(0.0, cfg.angle_noise_rad, N_JOINTS)
+        q /= self._encoder_res
+        np.floor(q, out=q)
+        q *= self._encoder_res
         q_est, v_est, _ = self._diff.update(q)
-        velocity = d.qvel[self._joint_dof].copy() if cfg.true_velocity else v_est
-        tension = d.sensordata[self._sensor_adr].copy()
+        velocity = d.qvel[self._joint_dof] if cfg.true_velocity else v_est
+        tension = d.sensordata[self._sensor_adr]
         np.abs(tension, out=tension)  # the limit force is reported with the constraint's sign
         if cfg.tension_noise_n > 0:
             tension += self._rng.normal(0.0, cfg.tension_noise_n, N_TENDONS)
-        effort = self.moment_arms_now().T @ tension
+        # Joint torques from the tensions: minus the tendon Jacobian's transpose, on the leg dofs.
+        m = self.model
+        mujoco.mju_sparse2dense(self._jac, d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
+        self._tension_scratch[self._tendon_id] = tension  # model tendon order, the Jacobian's rows
+        np.dot(self._tension_scratch, self._jac, out=self._effort_buf)
+        effort = -self._effort_buf[self._joint_dof]
         self._last_read = RobotState(
             time_s=self.time_s, position=q_est, velocity=velocity, effort=effort,
             tension=tension, command=self._applied.copy(),
@@ -358,6 +384,37 @@ class QuadPlant(RobotBackend):
         self._diff.reset()
         self._last_read = None
         d.warning.number[:] = 0
+
+    def physics_state(self) -> np.ndarray:
+        """The full integration state (MuJoCo's mjSTATE_INTEGRATION: qpos, qvel, act, ctrl, warm start...).
+
+        Models with the same bodies, joints and actuators (quad.xml and quad_reference.xml)
+        share its layout, so a state taken from one can start the other.
+        """
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        state = np.empty(mujoco.mj_stateSize(self.model, spec))
+        mujoco.mj_getState(self.model, self.data, state, spec)
+        return state
+
+    def set_physics_state(self, state: np.ndarray) -> None:
+        """Continue from a state of :meth:`physics_state` (pending commands are dropped).
+
+        The state's motor commands become the applied ones; sim time keeps running; the
+        velocity estimate starts afresh.
+
+        Raises:
+            BadArrayError: if ``state`` has the wrong size or non-finite values.
+        """
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        state = finite_array(state, mujoco.mj_stateSize(self.model, spec), "physics state")
+        time_s = self.data.time
+        mujoco.mj_setState(self.model, self.data, state, spec)
+        self.data.time = time_s
+        mujoco.mj_forward(self.model, self.data)
+        self._pending.clear()
+        self._applied = self.data.ctrl[self._actuator_id].copy()
+        self._diff.reset()
+        self._last_read = None
 
     def reseed_noise(self, seed: int) -> None:
         """Draw the sensor noise (and reset()'s jitter) from a new stream, seeded ``seed``, from now on.
@@ -431,6 +488,43 @@ class QuadPlant(RobotBackend):
     def _set_ctrl(self, v: np.ndarray) -> None:
         self.data.ctrl[self._actuator_id] = v
         self._applied = v
+
+    @staticmethod
+    def _motor_lags(m: mujoco.MjModel) -> np.ndarray | None:
+        """Each actuator's first-order lag (s), or None unless all are exact filters with a lag."""
+        exact = int(mujoco.mjtDyn.mjDYN_FILTEREXACT)
+        if m.nu == 0 or not np.all(m.actuator_dyntype == exact) or not np.all(m.actuator_dynprm[:, 0] > 0):
+            return None
+        return m.actuator_dynprm[:, 0].copy()
+
+    def _step_with_arrivals(self, now_ns: int) -> None:
+        """One physics step from ``now_ns`` during which pending commands reach the motors.
+
+        The step runs the constant input that leaves each motor's lag state (an exact
+        first-order filter) where the piecewise-constant commands would leave it:
+        u = sum_i c_i (exp(-(T - e_i)/tau) - exp(-(T - s_i)/tau)) / (1 - exp(-h/tau)) over the
+        pieces [s_i, e_i) of the step [T - h, T]. Without exact filters in the model, the
+        command present for the larger part of the step runs it.
+        """
+        d, h_ns, pending = self.data, self._dt_ns, self._pending
+        end_ns = now_ns + h_ns
+        pieces = [(now_ns, self._applied)]
+        while pending and pending[0][0] < end_ns:
+            pieces.append(pending.popleft())
+        bounds = [t for t, _ in pieces[1:]] + [end_ns]
+        if self._lag_s is None:
+            longest = max(range(len(pieces)), key=lambda i: bounds[i] - pieces[i][0])
+            u = pieces[longest][1]
+        else:
+            tau_ns = self._lag_s[self._actuator_id] * 1e9
+            u = np.zeros(N_TENDONS)
+            for (start, c), stop in zip(pieces, bounds, strict=True):
+                u += c * (np.exp(-(end_ns - stop) / tau_ns) - np.exp(-(end_ns - start) / tau_ns))
+            u /= 1.0 - np.exp(-h_ns / tau_ns)
+        d.ctrl[self._actuator_id] = u
+        mujoco.mj_step(self.model, d)
+        self._steps += 1
+        self._set_ctrl(pieces[-1][1])
 
     def _warning_count(self) -> int:
         return int(self._warnings.sum())

@@ -2,8 +2,8 @@
      Edit the numbers there, not here. -->
 <mujoco model="g2p_quadruped">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.001" integrator="implicitfast" gravity="0 0 -9.81">
-    <flag contact="disable"/>
+  <option timestep="0.002" integrator="implicitfast" gravity="0 0 -9.81">
+    <flag contact="disable" island="disable"/>
   </option>
   <visual>
     <global offwidth="960" offheight="720"/>
