@@ -197,6 +197,8 @@ class QuadPlant(RobotBackend):
         self._pending: collections.deque[tuple[int, np.ndarray]] = collections.deque()
         self._applied = np.zeros(N_TENDONS)
         self._lag_s = self._motor_lags(m)
+        # Per pattern of arrival instants in a step: each piece's weight, then their sum.
+        self._arrival_weights: dict[tuple[int, ...], list[np.ndarray]] = {}
         self._q_buf = np.empty(N_JOINTS)
         self._effort_buf = np.empty(m.nv)
         self._tension_scratch = np.empty(N_TENDONS)
@@ -269,7 +271,7 @@ class QuadPlant(RobotBackend):
         v = np.array(voltage, dtype=np.float64)
         if v.shape != (N_TENDONS,) or not np.isfinite(v).all():
             v = finite_array(voltage, N_TENDONS, "motor command voltage")  # raises with the reason
-        np.clip(v, *VOLTAGE_RANGE_V, out=v)
+        v.clip(*VOLTAGE_RANGE_V, out=v)
         delay_ns = round(self._cfg.command_delay_s * 1e9)
         due_ns = self.time_ns + delay_ns
         # A later write never overtakes an earlier one (the link keeps order).
@@ -309,8 +311,9 @@ class QuadPlant(RobotBackend):
         while pending and pending[0][0] <= now_ns:
             self._set_ctrl(pending.popleft()[1])
         # One sum is non-finite if any entry is (cheaper than three isfinite passes).
+        add = np.add.reduce
         if self._warning_count() != warnings_before or not math.isfinite(
-            float(d.qpos.sum()) + float(d.qvel.sum()) + float(d.act.sum())
+            float(add(d.qpos)) + float(add(d.qvel)) + float(add(d.act))
         ):
             raise PhysicsError(
                 f"simulation diverged at t={self.time_s:.3f} s ({self._warning_text()}); call reset()"
@@ -342,7 +345,8 @@ class QuadPlant(RobotBackend):
         mujoco.mju_sparse2dense(self._jac, d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
         self._tension_scratch[self._tendon_id] = tension  # model tendon order, the Jacobian's rows
         np.dot(self._tension_scratch, self._jac, out=self._effort_buf)
-        effort = -self._effort_buf[self._joint_dof]
+        effort = np.take(self._effort_buf, self._joint_dof)
+        np.negative(effort, out=effort)
         self._last_read = RobotState(
             time_s=self.time_s, position=q_est, velocity=velocity, effort=effort,
             tension=tension, command=self._applied.copy(),
@@ -516,18 +520,28 @@ class QuadPlant(RobotBackend):
             longest = max(range(len(pieces)), key=lambda i: bounds[i] - pieces[i][0])
             u = pieces[longest][1]
         else:
-            tau_ns = self._lag_s[self._actuator_id] * 1e9
-            u = np.zeros(N_TENDONS)
-            for (start, c), stop in zip(pieces, bounds, strict=True):
-                u += c * (np.exp(-(end_ns - stop) / tau_ns) - np.exp(-(end_ns - start) / tau_ns))
-            u /= 1.0 - np.exp(-h_ns / tau_ns)
+            # The weights depend only on where in the step the commands arrive: kept per pattern.
+            key = tuple(t - now_ns for t in bounds[:-1])
+            weights = self._arrival_weights.get(key)
+            if weights is None:
+                tau_ns = self._lag_s[self._actuator_id] * 1e9
+                starts = [now_ns, *bounds[:-1]]
+                weights = [np.exp(-(end_ns - stop) / tau_ns) - np.exp(-(end_ns - start) / tau_ns)
+                           for start, stop in zip(starts, bounds, strict=True)]
+                weights.append(1.0 - np.exp(-h_ns / tau_ns))  # the sum of the pieces' weights
+                if len(self._arrival_weights) < 64:
+                    self._arrival_weights[key] = weights
+            u = pieces[0][1] * weights[0]
+            for w, (_, c) in zip(weights[1:-1], pieces[1:], strict=True):
+                u += c * w
+            u /= weights[-1]
         d.ctrl[self._actuator_id] = u
         mujoco.mj_step(self.model, d)
         self._steps += 1
         self._set_ctrl(pieces[-1][1])
 
     def _warning_count(self) -> int:
-        return int(self._warnings.sum())
+        return int(np.add.reduce(self._warnings))
 
     def _warning_text(self) -> str:
         names = [mujoco.mjtWarning(i).name for i, n in enumerate(self._warnings) if n]
