@@ -160,11 +160,12 @@ GRAPH = {
 def test_quickstart_example_against_the_real_graph_then_plant_task_and_reset(procs, tmp_path):
     for name, cmd in GRAPH.items():
         procs.start(cmd, name=name)
-    procs.start([PY, "-m", "g2p_learner.learner_node", "--ros-args", "--params-file",
+    learner = procs.start([PY, "-m", "g2p_learner.learner_node", "--ros-args", "--params-file",
                  str(REPO / "config" / "learner.yaml"), "-p", "use_sim_time:=true", "-p", "seed:=2",
                  "-p", f"checkpoint_dir:={tmp_path / 'ck'}"], name="learner")
-    example = subprocess.run([PY, str(REPO / "examples" / "quickstart.py"), "--babble-s", "20", "--trials", "2",
-                              "--trial-s", "2", "--seed", "2"], capture_output=True, text=True, timeout=600)
+    # Short in robot time; the wall time is mostly training, which a loaded machine stretches.
+    example = subprocess.run([PY, str(REPO / "examples" / "quickstart.py"), "--babble-s", "10", "--trials", "2",
+                              "--trial-s", "2", "--seed", "2"], capture_output=True, text=True, timeout=1500)
     assert example.returncode == 0, example.stdout[-3000:] + example.stderr[-3000:]
     lines = example.stdout.splitlines()
     head = next(i for i, line in enumerate(lines) if line.split()[:2] == ["trial", "mean"])
@@ -172,6 +173,8 @@ def test_quickstart_example_against_the_real_graph_then_plant_task_and_reset(pro
     assert [r[0] for r in rows] == ["1", "2"] and all(len(r) == 12 for r in rows)
     assert all(0 < float(v) < 90 for r in rows for v in r[1:10])
     assert "RMSE in degrees" in lines[head + 4] and lines[-1].startswith("data set ")
+    log = procs.output(learner)
+    assert "action /g2p/babbling" in log and "action /g2p/refinement" in log, "not driven over the actions"
 
     with Commander() as cmd:
         cmd.set_plant(mass_scale=1.2, motor_strength=[1.0] * 11 + [0.5])

@@ -68,6 +68,8 @@ DISCOVERY_TIMEOUT_S = 10.0
 """Default wall-time bound on finding the learner when a job is asked for without wait_ready."""
 SERVER_GONE_S = 5.0
 """A job's server gone from the graph this long (wall s) is taken as dead."""
+ACTION_GRACE_S = 3.0
+"""A learner whose services, not its actions, have been discovered this long is driven over them."""
 REJECTION_LOG_WAIT_S = 2.0
 """How long to wait for the learner's log line that says why it rejected a goal."""
 REJECTED_MARK = " goal rejected: "
@@ -107,6 +109,7 @@ class Commander:
         self._rejections: deque[tuple[float, str]] = deque(maxlen=50)
         self.node.create_subscription(Log, "/rosout", self._on_log,
                                       QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        self._services_since: float | None = None
         self._lock = threading.Lock()
         self._active: Any = None
         self.feedback: Feedback | None = None
@@ -161,16 +164,22 @@ class Commander:
             "ROS_DOMAIN_ID?")
 
     def _job_path(self) -> str | None:
+        """``action``, ``service`` (services only, for ACTION_GRACE_S already) or None (not yet)."""
         if self._babbling.server_is_ready() and self._refinement.server_is_ready():
             return "action"
-        if self._babble_srv.service_is_ready() and self._refine_srv.service_is_ready():
-            return "service"
-        return None
+        if not (self._babble_srv.service_is_ready() and self._refine_srv.service_is_ready()):
+            self._services_since = None
+            return None
+        # The learner's services are often discovered a moment before its actions.
+        now = time.monotonic()
+        if self._services_since is None:
+            self._services_since = now
+        return "service" if now - self._services_since >= ACTION_GRACE_S else None
 
     def _wait_job_path(self) -> str:
         path = self._job_path()
         if path is None:
-            self.wait_ready(DISCOVERY_TIMEOUT_S)
+            self.wait_ready(DISCOVERY_TIMEOUT_S + ACTION_GRACE_S)
             path = self._job_path()
         assert path is not None
         return path
