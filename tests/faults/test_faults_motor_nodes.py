@@ -59,13 +59,13 @@ class TensionProbe:
             self.commands.append((self.t_ns, stamp_to_ns(msg.header.stamp), np.array(msg.voltage, dtype=float)))
 
     def tick(self, activations: list[tuple[int, list[float]]] | None, tension: list[float] | None = None,
-             wait_s: float = 0.3) -> None:
+             wait_s: float = 0.3, tension_stamp_ns: int | None = None) -> None:
         """One tick: /clock, a tendon state, then ``activations`` ((stamp, values) each); wait for the answer."""
         self.t_ns += TICK_NS
         self.clock.publish(Clock(clock=ns_to_stamp(self.t_ns)))
         ts = TendonState(names=list(TENDON_NAMES), tension=tension if tension is not None else [1.0] * N_TENDONS,
                          command=[0.0] * N_TENDONS)
-        ts.header.stamp = ns_to_stamp(self.t_ns)
+        ts.header.stamp = ns_to_stamp(self.t_ns if tension_stamp_ns is None else tension_stamp_ns)
         self.state.publish(ts)
         for stamp_ns, values in activations or ():
             a = Activation(activation=values, mode=Activation.BABBLE, trial=0)
@@ -130,10 +130,11 @@ def test_tension_controller_under_garbage_silence_bursts_and_bad_parameters(proc
             faults.check(fault, "motors at zero within the watchdog period", held, why)
 
         # Garbage tension feedback with good activations: never a NaN out.
-        for kind in ("nan", "inf", "wrong_length"):
+        for kind in GARBAGE_KINDS:
             start = p.t_ns + TICK_NS
             for _ in range(PHASE_TICKS // 3):
-                p.tick([(p.t_ns + TICK_NS, [0.5] * N_TENDONS)], tension=garbage_values(kind, [1.0] * N_TENDONS))
+                p.tick([(p.t_ns + TICK_NS, [0.5] * N_TENDONS)], tension=garbage_values(kind, [1.0] * N_TENDONS),
+                       tension_stamp_ns=garbage_stamp_ns(kind, p.t_ns + TICK_NS))
             faults.check(f"/quad/tendon_state {kind}", "no NaN in a motor command",
                          all(finite(c[2]) for c in p.since(start)))
 
