@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Lifelong adaptation, the paper's open question, in simulation: the paper's experiment
-# (babbling, then refinement trials), then the plant is changed mid-run with
-# `ros2 param set` on the sim driver (config/experiment_adaptation.yaml: weakened motors,
+# (babbling, then refinement trials), then the plant is changed mid-run through the sim
+# driver's parameters (config/experiment_adaptation.yaml: weakened motors,
 # heavier legs, more friction; checked first to leave the task within reach of the weakened
 # motors) and refinement goes on; at the end the original plant is set again and refined on.
 #
@@ -98,15 +98,11 @@ g2p_exp_babble
 g2p_exp_refine "$G2P_TRIALS" refine-original
 
 g2p_say "changing the plant"
-for line in "${change[@]}"; do
-  g2p_exp_param_set /sim_driver "${line%%$'\t'*}" "${line#*$'\t'}"
-done
+g2p_exp_set_plant plant-change "${change[@]}"
 g2p_exp_refine "$G2P_CHANGED_TRIALS" refine-changed
 
 g2p_say "setting the original plant again"
-for line in "${restore[@]}"; do
-  g2p_exp_param_set /sim_driver "${line%%$'\t'*}" "${line#*$'\t'}"
-done
+g2p_exp_set_plant plant-restore "${restore[@]}"
 g2p_exp_refine "$G2P_RESTORED_TRIALS" refine-restored
 
 g2p_exp_finish

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The paper's in-air experiment in simulation, end to end, as a user would run it:
-# every node started with `ros2 run`, the learner driven with `ros2 service call`
+# every node started with `ros2 run`, the learner driven through g2p_commander
 # (babble, then refine), everything recorded to a bag by the recorder; then the report tool
 # writes the summary and the figures from the bag alone.
 #

@@ -2,7 +2,8 @@
 
 The Commander runs against tests/ros2cli_action_node.py (the learner's job endpoints without
 a robot: actions, or services alone), and in the quickstart test against the real graph
-(sim_driver in lockstep, tension_controller, trajectory_generator, learner).
+(sim_driver in lockstep, tension_controller, trajectory_generator, learner), where the
+fallback ``ros2 action send_goal --feedback`` also runs two trials.
 """
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ from builtin_interfaces.msg import Time
 from conftest import REPO
 from g2p_commander import Commander, CommanderTimeoutError, RefusedError, trials_table
 from g2p_commander.results import babble_result, feedback_from_msg, refine_result
+from ros2cli_support import ros2
 
 from g2p_msgs.action import Babbling, Refinement
 from g2p_msgs.msg import TrialResult
@@ -157,12 +159,12 @@ GRAPH = {
 
 
 @pytest.mark.slow
-def test_quickstart_example_against_the_real_graph_then_plant_task_and_reset(procs, tmp_path):
+def test_quickstart_example_then_ros2_action_feedback_plant_task_and_reset_on_the_real_graph(procs, tmp_path):
     for name, cmd in GRAPH.items():
         procs.start(cmd, name=name)
     learner = procs.start([PY, "-m", "g2p_learner.learner_node", "--ros-args", "--params-file",
                  str(REPO / "config" / "learner.yaml"), "-p", "use_sim_time:=true", "-p", "seed:=2",
-                 "-p", f"checkpoint_dir:={tmp_path / 'ck'}"], name="learner")
+                 "-p", "trial_duration:=2.0", "-p", f"checkpoint_dir:={tmp_path / 'ck'}"], name="learner")
     # Short in robot time; the wall time is mostly training, which a loaded machine stretches.
     example = subprocess.run([PY, str(REPO / "examples" / "quickstart.py"), "--babble-s", "10", "--trials", "2",
                               "--trial-s", "2", "--seed", "2"], capture_output=True, text=True, timeout=1500)
@@ -175,6 +177,17 @@ def test_quickstart_example_against_the_real_graph_then_plant_task_and_reset(pro
     assert "RMSE in degrees" in lines[head + 4] and lines[-1].startswith("data set ")
     log = procs.output(learner)
     assert "action /g2p/babbling" in log and "action /g2p/refinement" in log, "not driven over the actions"
+
+    # The fallback ros2 against the real learner: per-trial feedback, then the result.
+    res = ros2("action", "send_goal", "/g2p/refinement", "g2p_msgs/action/Refinement", "{trials: 2}", "--feedback",
+               timeout_s=1500)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    feedback = res.stdout.split("Feedback:\n    ")[1:]
+    assert {f.split("\n")[1] for f in feedback} >= {"trial: 1", "trial: 2"}
+    assert any(f.startswith("phase: trial\ntrial: 2\ntrials: 2\n") for f in feedback)
+    assert "trials_completed: 2\n" in res.stdout and res.stdout.endswith("Goal finished with status: SUCCEEDED\n")
+    result = res.stdout.split("Result:\n    ", 1)[1]
+    assert result.startswith("success: true\n") and "trial: 3\n" in result and "trial: 4\n" in result
 
     with Commander() as cmd:
         cmd.set_plant(mass_scale=1.2, motor_strength=[1.0] * 11 + [0.5])

@@ -1,9 +1,11 @@
-"""scripts/lib/common.sh with real processes: process groups, stop order, the reaper, domain locks."""
+"""scripts/lib/common.sh with real processes: process groups, stop order, the reaper, domain locks;
+scripts/lib/experiment.sh's learner jobs through the commander against a learner stand-in."""
 from __future__ import annotations
 
 import os
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -177,3 +179,24 @@ def test_results_folders_are_never_reused(tmp_path):
     out, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
     assert out.split() == [f"{tmp_path}/r", f"{tmp_path}/r-2"]
+
+
+def test_learner_jobs_go_through_the_commander_and_fail_with_the_nodes_reason(tmp_path, procs):
+    # The learner's job endpoints without a robot (tests/ros2cli_action_node.py).
+    procs.start([sys.executable, str(REPO / "tests" / "ros2cli_action_node.py"), "--ros-args", "-p", "speed:=10.0"],
+                name="learner")
+    script = f"""
+    source {REPO / "scripts" / "lib" / "experiment.sh"}
+    G2P_LOG_DIR={tmp_path}/logs; mkdir -p "$G2P_LOG_DIR"
+    G2P_TIMEOUT_FACTOR=4; G2P_BABBLE_S=2; G2P_TRIAL_S=0.5; G2P_SEED=3
+    if (g2p_exp_refine 1); then echo "refine before babbling passed"; exit 9; fi
+    g2p_exp_babble
+    g2p_exp_refine 2
+    echo ok
+    """
+    proc = _bash(script, tmp_path)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0 and out.strip() == "ok", out + err
+    assert "ERROR: /g2p/refinement rejected the goal: no inverse maps yet: babble first" in err
+    assert "babbling done: 200 pairs; seed 3;" in err
+    assert (tmp_path / "logs" / "call-refine.log").read_text().strip().endswith("2 trials")

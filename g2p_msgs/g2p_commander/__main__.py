@@ -67,6 +67,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     values = _assignments(args.assignments, parser) if args.cmd in ("set-plant", "set-task") else {}
     signal.signal(signal.SIGTERM, _on_sigterm)
+    # A background command of a script starts with SIGINT ignored; Ctrl-C at the script's
+    # terminal must still cancel the job under way.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     from g2p_commander import Commander, CommanderTimeoutError, RefusedError
     from g2p_commander.errors import CommanderError
 

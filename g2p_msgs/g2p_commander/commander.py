@@ -94,7 +94,8 @@ class Commander:
         rclpy.init(args=list(args) if args is not None else None, context=self._context,
                    signal_handler_options=SignalHandlerOptions.NO)
         try:
-            self.node = Node(node_name, context=self._context, start_parameter_services=False)
+            self.node = Node(node_name, context=self._context, start_parameter_services=False,
+                             enable_rosout=False)
             self._executor = SingleThreadedExecutor(context=self._context)
             self._executor.add_node(self.node)
         except BaseException:

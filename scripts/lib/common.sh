@@ -9,7 +9,7 @@
 #   g2p_stop NAME              SIGINT its group, wait, then TERM, then KILL
 #   g2p_stop_all               stop every process started with g2p_start, newest first
 #   g2p_wait_services S...     wait until `ros2 service list` shows every service S
-#   g2p_call TIMEOUT_S OUT CMD...   run a command (e.g. ros2 service call) watching the nodes
+#   g2p_call TIMEOUT_S OUT CMD...   run a command (e.g. a commander job) watching the nodes
 #   g2p_check_alive            fail if a started process died
 #
 # Every started process gets its own process group (setsid), so stopping one stops its
@@ -283,14 +283,4 @@ g2p_call() {
   local rc=0
   wait "$pid" || rc=$?
   return "$rc"
-}
-
-# g2p_service_ok OUTFILE: true if a `ros2 service call` response says success=True.
-g2p_service_ok() {
-  grep -q "success=True" "$1"
-}
-
-# g2p_service_message OUTFILE: the response's message field (best effort).
-g2p_service_message() {
-  grep -o "message='[^']*'" "$1" | head -n 1 | sed "s/^message='//; s/'\$//"
 }

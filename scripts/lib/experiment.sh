@@ -8,9 +8,13 @@
 #   g2p_exp_start_graph [-p ...]  recorder, sim_driver, tension_controller, trajectory_generator,
 #                                 learner (extra words: learner parameter overrides), visualizer
 #                                 (unless --no-markers), progress line
-#   g2p_exp_babble                /g2p/babble for G2P_BABBLE_S s
-#   g2p_exp_refine N              /g2p/refine for N trials of G2P_TRIAL_S s
-#   g2p_exp_param_set NODE NAME VALUE   ros2 param set, failing loudly if refused
+#   g2p_exp_babble                babbling for G2P_BABBLE_S s (through g2p_commander)
+#   g2p_exp_refine N              N refinement trials of G2P_TRIAL_S s (through g2p_commander)
+#   g2p_exp_set_plant TAG NAME<TAB>VALUE...   sim_driver plant parameters, one atomic change
+#
+# The learner's jobs and the plant changes go through `python -m g2p_commander` (the learner's
+# actions, or its services where it has no actions): it exits non-zero with the node's own
+# reason on a refusal, so nothing here reads CLI text.
 #   g2p_exp_finish                stop the graph (recorder last), report, check the folder
 
 G2P_REPO=${G2P_REPO:-$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)}
@@ -167,24 +171,25 @@ g2p_exp_start_graph() {
   echo "$!" >>"$G2P_REAPER_LIST"
 }
 
-# g2p_exp_call_service NAME TYPE YAML SIM_S: call a service of the learner, fail loudly unless success.
-g2p_exp_call_service() {
-  local srv=$1 type=$2 request=$3 sim_s=$4 tag=$5
-  local out="$G2P_LOG_DIR/call-$tag.log" timeout_s
+# g2p_exp_job TAG SIM_S ARGS...: one `python -m g2p_commander ARGS...` (SIM_S robot seconds of
+# work), watched by g2p_call; fails loudly with the node's reason. Its output is logs/call-TAG.log.
+g2p_exp_job() {
+  local tag=$1 sim_s=$2; shift 2
+  local out="$G2P_LOG_DIR/call-$tag.log" timeout_s rc=0
   timeout_s=$(g2p_exp_timeout "$sim_s" 300)
-  g2p_call "$timeout_s" "$out" ros2 service call "$srv" "$type" "$request" \
-    || { cat "$out" >&2; g2p_die "ros2 service call $srv failed (output above, also in $out)"; }
-  if ! g2p_service_ok "$out"; then
+  g2p_call "$timeout_s" "$out" python -m g2p_commander "$@" || rc=$?
+  if [ "$rc" != 0 ]; then
     cat "$out" >&2
-    g2p_die "$srv answered success=false: $(g2p_service_message "$out")"
+    local why
+    why=$(sed -n 's/^\[commander\] ERROR: //p' "$out" | tail -n 1)
+    g2p_die "${why:-python -m g2p_commander $* failed (status $rc; output above, also in $out)}"
   fi
 }
 
 g2p_exp_babble() {
   g2p_say "babbling for $G2P_BABBLE_S s of robot time, then training the maps"
-  g2p_exp_call_service /g2p/babble g2p_msgs/srv/Babble "{duration: $G2P_BABBLE_S, seed: $G2P_SEED}" \
-    "$G2P_BABBLE_S" babble
-  g2p_say "babbling done: $(g2p_service_message "$G2P_LOG_DIR/call-babble.log")"
+  g2p_exp_job babble "$G2P_BABBLE_S" babble "$G2P_BABBLE_S" --seed "$G2P_SEED"
+  g2p_say "babbling done: $(tail -n 1 "$G2P_LOG_DIR/call-babble.log")"
 }
 
 # g2p_exp_refine N TAG: N refinement trials.
@@ -193,18 +198,16 @@ g2p_exp_refine() {
   local sim_s
   sim_s=$(python -c "print($n * $G2P_TRIAL_S)")
   g2p_say "refining: $n trial(s) of $G2P_TRIAL_S s"
-  g2p_exp_call_service /g2p/refine g2p_msgs/srv/Refine "{trials: $n, trial_duration: $G2P_TRIAL_S}" \
-    "$sim_s" "$tag"
+  g2p_exp_job "$tag" "$sim_s" refine "$n" --trial-duration "$G2P_TRIAL_S"
 }
 
-# g2p_exp_param_set NODE NAME VALUE
-g2p_exp_param_set() {
-  local node=$1 name=$2 value=$3 out
-  out=$(ros2 param set "$node" "$name" "$value" 2>&1) || true
-  if ! grep -q "Set parameter successful" <<<"$out"; then
-    g2p_die "ros2 param set $node $name $value failed: $out"
-  fi
-  g2p_say "set $node $name = $value"
+# g2p_exp_set_plant TAG NAME<TAB>VALUE...: set sim_driver's plant parameters in one atomic change.
+g2p_exp_set_plant() {
+  local tag=$1 line assignments=()
+  shift
+  for line in "$@"; do assignments+=("${line%%$'\t'*}=${line#*$'\t'}"); done
+  g2p_exp_job "$tag" 0 set-plant "${assignments[@]}"
+  g2p_say "set /sim_driver ${assignments[*]}"
 }
 
 # Stop the graph (recorder last: it closes the bag), write the report, check the folder.
