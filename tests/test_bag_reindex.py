@@ -137,6 +137,24 @@ def test_a_corrupt_chunk_stops_the_recovery_there_and_the_original_is_kept(tmp_p
     assert read_rosbags(bag)[1] == {JS: held}
 
 
+def test_a_bag_still_being_written_is_refused_and_left_alone(tmp_path):
+    w = BagWriter(tmp_path / "live", WriterConfig(flush_period_s=0.02, fsync_on_close=False))
+    try:
+        w.add_topic(JS, "sensor_msgs/msg/JointState", [bag_format.qos_dict(1, 10, 1, 2)])
+        w.write(JS, joint_state_cdr(0), T0)
+        wait_for(lambda: w.written == 1, 10, "a chunk in the file")
+        f = tmp_path / "live" / "live_0.mcap"
+        before = f.read_bytes()
+        assert bag_reindex.needs_reindex(tmp_path / "live")
+        with pytest.raises(bag_reindex.BagInUseError, match="running recorder"):
+            bag_reindex.reindex(tmp_path / "live")
+        assert f.read_bytes() == before
+    finally:
+        w.close()
+    assert not bag_reindex.needs_reindex(tmp_path / "live")
+    assert not bag_reindex.reindex(tmp_path / "live").files[0].rewritten
+
+
 def test_ros2_bag_reindex_refuses_what_is_not_a_bag_folder(tmp_path):
     cli = [sys.executable, "-m", "g2p_common.ros2cli", "bag", "reindex"]
     env = {**os.environ, "G2P_ROS2_FALLBACK": "1"}

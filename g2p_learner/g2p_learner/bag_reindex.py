@@ -18,6 +18,10 @@ footer. :func:`reindex` gives them back:
    times, files, the QoS of each channel; ``custom_data`` and ``ros_distro`` of the old
    metadata are kept when it can be read.
 
+A file that a live writer holds (the project's recorder locks its file with ``flock`` while
+writing) is refused: stop that recorder first. rosbag2's own recorder takes no such lock, so
+do not reindex a bag that ``ros2 bag record`` is still writing.
+
 What cannot be recovered is said in the report: the bytes of an incomplete last record (a
 cut) are dropped; a corrupt record (bad CRC, bad opcode) stops the reading there, and the
 original file is then kept beside the new one as ``<name>.mcap.orig`` (nothing is lost).
@@ -27,9 +31,12 @@ recorder when it is started on the folder of a bag left unfinished. No rclpy imp
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import fcntl
 import os
 import struct
+from collections.abc import Iterator
 from pathlib import Path
 
 from mcap.reader import make_reader
@@ -164,6 +171,11 @@ class _Channels:
                 self.schemas[ch.topic] = schema
         self.counts.setdefault(ch.topic, 0)
 
+    def merge(self, other: _Channels) -> None:
+        for topic, ch in other.channels.items():
+            self.note(ch, other.schemas.get(topic))
+            self.counts[topic] += other.counts.get(topic, 0)
+
 
 def _rewrite(path: Path, gathered: _Channels, compression: str, chunk_size_bytes: int,
              ros_distro: str) -> tuple[FileScan, Path]:
@@ -249,6 +261,23 @@ def _scan_closed(path: Path, gathered: _Channels) -> FileScan:
     return scan
 
 
+class BagInUseError(BagError):
+    """A file of the bag is held by a live writer (a recorder still running)."""
+
+
+@contextlib.contextmanager
+def _locked(path: Path) -> Iterator[None]:
+    """Hold the writer's lock on ``path`` while reindexing it; refuse if a live writer holds it."""
+    with open(path, "rb") as fh:
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise BagInUseError(f"{path} is being written by a running recorder (it holds the file's lock): stop "
+                                f"that recorder (Ctrl-C closes the bag properly), then reindex if it is still "
+                                f"needed") from None
+        yield
+
+
 def _fsync_dir(folder: Path) -> None:
     fd = os.open(folder, os.O_RDONLY)
     try:
@@ -298,28 +327,13 @@ def reindex(folder: Path | str, compression: str = "zstd", chunk_size_bytes: int
     infos: list[bag_format.FileInfo] = []
     for path in files:
         try:
-            closed = file_closed(path) and _has_summary(path)
-            if closed:
-                scan = _scan_closed(path, gathered)
-                closed = scan.problem is None
-            if closed:
-                reports.append(FileReport(path, True, False, scan.message_count, 0, None, None))
-            else:
-                scan, tmp = _rewrite(path, gathered, compression, chunk_size_bytes, ros_distro)
-                backup = None
-                if scan.corrupt:
-                    backup = path.with_name(path.name + BACKUP_SUFFIX)
-                    if backup.exists():
-                        backup.unlink()
-                    os.link(path, backup)
-                os.replace(tmp, path)
-                _fsync_dir(folder)
-                dropped = scan.size - scan.readable_bytes if scan.problem else 0
-                reports.append(FileReport(path, False, True, scan.message_count, dropped, scan.problem, backup))
+            with _locked(path):
+                scan, report = _reindex_file(path, gathered, compression, chunk_size_bytes, ros_distro, folder)
         except BagError:
             raise
         except OSError as exc:
             raise BagFormatError(f"cannot reindex {path}: {exc}") from None
+        reports.append(report)
         infos.append(bag_format.FileInfo(path.name, scan.first_ns or 0,
                                          (scan.last_ns - scan.first_ns) if scan.first_ns is not None else 0,
                                          scan.message_count))
@@ -328,6 +342,28 @@ def reindex(folder: Path | str, compression: str = "zstd", chunk_size_bytes: int
     _fsync_dir(folder)
     return ReindexReport(folder=folder, files=reports, metadata=meta,
                          metadata_was=old.message_count if old is not None else None)
+
+
+def _reindex_file(path: Path, gathered: _Channels, compression: str, chunk_size_bytes: int, ros_distro: str,
+                  folder: Path) -> tuple[FileScan, FileReport]:
+    """Leave a closed file as it is, rewrite any other; return its scan and report."""
+    if file_closed(path) and _has_summary(path):
+        mine = _Channels()
+        scan = _scan_closed(path, mine)
+        if scan.problem is None:
+            gathered.merge(mine)
+            return scan, FileReport(path, True, False, scan.message_count, 0, None, None)
+    scan, tmp = _rewrite(path, gathered, compression, chunk_size_bytes, ros_distro)
+    backup = None
+    if scan.corrupt:
+        backup = path.with_name(path.name + BACKUP_SUFFIX)
+        if backup.exists():
+            backup.unlink()
+        os.link(path, backup)
+    os.replace(tmp, path)
+    _fsync_dir(folder)
+    dropped = scan.size - scan.readable_bytes if scan.problem else 0
+    return scan, FileReport(path, False, True, scan.message_count, dropped, scan.problem, backup)
 
 
 def _metadata(gathered: _Channels, infos: list[bag_format.FileInfo], old: bag_format.BagMetadata | None,

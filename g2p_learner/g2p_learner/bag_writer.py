@@ -15,6 +15,8 @@ when its oldest message is ``flush_period_s`` old, and writes it to the file in 
 file object buffers more than a chunk, so nothing reaches the file between chunks). A
 process killed outright leaves a file that ends after its last complete chunk: no summary,
 no footer, but every chunk readable from the start (:mod:`g2p_learner.bag_reader` does).
+The MCAP file is locked (``flock``) while it is written, so that ``ros2 bag reindex``
+(:mod:`g2p_learner.bag_reindex`) never rewrites a file a live recorder still writes to.
 ``metadata.yaml`` is written when the bag opens, rewritten (atomically) after chunks at most
 every ``metadata_period_s``, and written for good at close; its counts are always those of
 messages already in the file, so after a kill it says less than the file holds, never more.
@@ -24,6 +26,7 @@ No rclpy import here.
 from __future__ import annotations
 
 import dataclasses
+import fcntl
 import os
 import queue
 import threading
@@ -148,6 +151,9 @@ class BagWriter:
             self._file = open(self.mcap_path, "xb", buffering=2 * self.config.chunk_size_bytes + (1 << 20))
         except OSError as exc:
             raise BagWriteError(f"cannot create {self.mcap_path}: {exc}") from None
+        # Held while the file is written (the kernel drops it when the process dies, even by
+        # kill -9): ``ros2 bag reindex`` refuses a file a live writer holds.
+        fcntl.flock(self._file.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         self._mcap = Writer(self._file, chunk_size=1 << 62, compression=COMPRESSIONS[self.config.compression],
                             index_types=IndexType.ALL, enable_crcs=True)
         self._mcap.start(profile="ros2", library=LIBRARY)

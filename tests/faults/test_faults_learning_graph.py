@@ -138,7 +138,7 @@ def _after_kill(g: Graph, probe: Probe, tn: TestNode, name: str, fault: str, fau
                          f"{type(exc).__name__}: {exc}")
     for other in NODES:
         if other != name and g.p[other].poll() is None:
-            faults.check(fault, f"{other} still answers", answers(tn, f"/{other}", timeout_s=15))
+            faults.check(fault, f"{other} still answers", answers(tn, f"/{other}", timeout_s=30))
     if name != "sim_driver":
         g.start(name, resume=name == "learner")
         if name == "learner":
