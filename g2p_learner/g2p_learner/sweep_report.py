@@ -38,6 +38,17 @@ def _pyplot():
     return plt
 
 
+def _log_axis(ax) -> None:
+    """A log RMSE axis labelled in plain numbers (0.5, 1, 2, 5, ... deg)."""
+    from matplotlib.ticker import FuncFormatter, LogLocator
+
+    ax.set_yscale("log")
+    ax.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
+    ax.grid(True, which="major", axis="y", alpha=0.3)
+
+
 def _groups(rows: Sequence[Mapping[str, Any]], by: str) -> dict[str, list[Mapping[str, Any]]]:
     groups: dict[str, list[Mapping[str, Any]]] = {}
     order = sorted(rows, key=lambda r: _sort_key(axis_value(r["settings"], by)))
@@ -134,7 +145,7 @@ def boxplot(rows: Sequence[Mapping[str, Any]], by: str, path: Path) -> None:
     ax.set_xlim(0.5, trials + 0.5)
     ax.set_xlabel("trial")
     ax.set_ylabel("RMSE, mean over the joints (deg)")
-    ax.set_yscale("log")
+    _log_axis(ax)
     ax.set_title(f"RMSE per trial by {by}")
     ax.legend(fontsize="small")
     fig.tight_layout()
@@ -162,7 +173,7 @@ def learning_curve(rows: Sequence[Mapping[str, Any]], by: str, path: Path) -> No
     ax.set_xlim(0.5, trials + 0.5)
     ax.set_xlabel("trial")
     ax.set_ylabel("RMSE, mean over the joints (deg)")
-    ax.set_yscale("log")
+    _log_axis(ax)
     ax.set_title("learning curves: median, quartiles and range over the cells")
     ax.legend(fontsize="small")
     fig.tight_layout()
