@@ -12,7 +12,7 @@ from collections.abc import Iterator
 import pytest
 
 _TABLE: dict[tuple[str, str], list[int]] = {}
-"""(fault, invariant) -> [runs, held], over the session."""
+"""(fault, invariant) -> [runs, held], over the whole test run."""
 
 
 class FaultLog:

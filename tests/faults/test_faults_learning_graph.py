@@ -111,7 +111,7 @@ def _after_kill(g: Graph, probe: Probe, tn: TestNode, name: str, fault: str, fau
         last = probe.last_activation()
         dead_ns = last[0] if last else probe.now_ns()
         # The driver goes on through lockstep timeouts; its motors must be at zero from the bound on.
-        ok = TestNode.wait_until(tn, lambda: probe.now_ns() > dead_ns + BOUND_NS + 10 * TICK_NS, 30)
+        ok = tn.wait_until(lambda: probe.now_ns() > dead_ns + BOUND_NS + 10 * TICK_NS, 30)
         applied = probe.applied_between(dead_ns + BOUND_NS, 1 << 62)
         driven = [t for t, v in applied.items() if v.any()]
         faults.check(fault, "motors at zero within the watchdog period", bool(ok) and bool(applied) and not driven,
@@ -163,7 +163,7 @@ def _garbage_joint_states(tn: TestNode, probe: Probe, faults) -> None:
             pub.publish(msg)
             time.sleep(0.01)
         t = probe.now_ns()
-        going = TestNode.wait_until(tn, lambda t=t: probe.now_ns() > t + 10 * TICK_NS, 20)
+        going = tn.wait_until(lambda t=t: probe.now_ns() > t + 10 * TICK_NS, 20)
         faults.check(f"/quad/joint_states {kind}", "the graph goes on and the learner answers",
                      bool(going) and answers(tn, "/learner"))
     tn.node.destroy_publisher(pub)
