@@ -33,6 +33,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
+from g2p_common.executor import SlicedEventsExecutor
 from g2p_common.leg_geometry import LegGeometry
 from g2p_common.names import JOINT_NAMES, N_JOINTS, N_TENDONS
 from g2p_common.node_main import run_node
@@ -209,7 +210,8 @@ class VisualizerNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(VisualizerNode, args)
+    # The events executor: three streams at the control rate cost far less Python per message.
+    return run_node(VisualizerNode, args, executor_factory=SlicedEventsExecutor)
 
 
 if __name__ == "__main__":
