@@ -120,6 +120,11 @@ def test_a_missing_metadata_file_is_written_again_and_a_leftover_temporary_file_
     assert report.metadata_was is None and report.message_count == held == 120
     assert read_rosbags(bag)[1] == {JS: 120}
     assert sorted(p.name for p in bag.iterdir()) == ["metadata.yaml", "nometa_0.mcap"]
+    # A file cut inside its opening magic (killed as it began) becomes an empty, valid bag.
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "empty" / "empty_0.mcap").write_bytes(b"\x89MC")
+    assert bag_reindex.reindex(tmp_path / "empty").message_count == 0
+    assert read_rosbags(tmp_path / "empty")[1] == {}
 
 
 def test_a_corrupt_chunk_stops_the_recovery_there_and_the_original_is_kept(tmp_path):

@@ -218,7 +218,13 @@ def _rewrite_to(path: Path, tmp: Path, gathered: _Channels, compression: str, ch
             gathered.note(ch, schema)
             return new
 
-        for batch in reader.batches(scan):
+        with open(path, "rb") as head:
+            start = head.read(len(MAGIC))
+        cut_in_magic = len(start) < len(MAGIC) and MAGIC.startswith(start)  # killed as it began
+        if cut_in_magic:
+            scan.size = len(start)
+            scan.problem = f"{len(start)} byte(s) of the opening magic only"
+        for batch in () if cut_in_magic else reader.batches(scan):
             for msg in batch:
                 _copy(writer, channel_id(msg.channel_id), msg)
                 topic = reader.channels[msg.channel_id].topic
@@ -300,6 +306,7 @@ def reindex(folder: Path | str, compression: str = "zstd", chunk_size_bytes: int
     Raises:
         BagNotFoundError: if ``folder`` is not a folder or holds no MCAP file.
         BagFormatError: if a file is not MCAP, or cannot be read or written.
+        BagInUseError: if a running recorder still writes a file of the bag.
         ValueError: on a bad compression or chunk size.
     """
     folder = Path(folder)
