@@ -178,6 +178,8 @@ def test_node_refuses_bad_input_with_a_count_and_keeps_drawing(procs, tmp_path):
         send(21, good[21][:7])                             # 7 angles
         send(22, good[22], names=[*JOINT_NAMES[:7], "tail"])  # not the robot's joints
         send(23, good[23], tension=[1.0] * 11, desired=[0.0] * 7)  # 11 tensions, 7 desired angles
+        js.publish(b"\x00\x01\x00\x00\x07")                      # bytes that are no joint state
+        time.sleep(0.01)
         for k in range(24, 40):
             send(k, good[k], tension=np.full(12, 0.0))
         wait_for(lambda: got and stamp_to_ns(got[-1].markers[0].header.stamp) == 39 * 10_000_000, 30,
@@ -185,7 +187,7 @@ def test_node_refuses_bad_input_with_a_count_and_keeps_drawing(procs, tmp_path):
     assert procs.stop(vis) == 0
     log = procs.output(vis)
     assert "joint_states message refused (1 so far): joint positions: 1 value(s) are NaN or infinite" in log, log
-    assert "refused: joint_states 3, tendon_state 1, desired 1" in log, log
+    assert "refused: joint_states 4, tendon_state 1, desired 1" in log, log
     drawn = {stamp_to_ns(m.markers[0].header.stamp) // 10_000_000: m for m in got}
     assert not set(drawn) & {20, 21, 22}
     assert len(drawn) >= 30, sorted(drawn)  # the input is best effort: allow a few lost on a loaded machine

@@ -204,13 +204,18 @@ class MarkerScene:
         """The latest 12 tensions (N), interface order."""
         self._tension_n = tension_n
 
+    def wants_desired(self, stamp_ns: int) -> bool:
+        """Whether desired angles stamped ``stamp_ns`` would be kept (one per sample period)."""
+        last = self.desired.last_stamp_ns
+        return last is None or stamp_ns < last or stamp_ns - last >= self._sample_ns
+
     def add_desired(self, stamp_ns: int, q_desired: np.ndarray) -> None:
         """Desired angles (8, rad) of one control tick; kept at the scene's sample period."""
+        if not self.wants_desired(stamp_ns):
+            return
         last = self.desired.last_stamp_ns
         if last is not None and stamp_ns < last:
             self.desired.clear()  # time went back (a reset of the clock or a replay from the start)
-        elif last is not None and stamp_ns - last < self._sample_ns:
-            return
         self.desired.append(stamp_ns, leg_points(q_desired, self.geometry)[:, 2])
 
     def due(self, stamp_ns: int) -> bool:

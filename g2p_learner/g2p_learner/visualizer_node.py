@@ -16,19 +16,24 @@ clock does (lockstep runs faster than real time, a bag replayed through ``replay
 recorded). The node never reads its own clock, so ``use_sim_time`` does not matter. A stamp
 that goes back (a replay started again) starts the paths afresh.
 
-Bad input (wrong joint names, arrays of the wrong length, NaN or infinite values) is refused:
-each refusal is counted per topic and logged (throttled) with the count so far, and the node
-keeps running on the good messages; the counts are logged again at shutdown.
+The node reads each message's stamp from its bytes and decodes only the messages it draws:
+one joint state and one desired state per sample period, the latest tendon state when it draws.
+Bad input among them (wrong joint names, arrays of the wrong length, NaN or infinite values, bytes
+that do not decode) is refused: each refusal is counted per topic and logged (throttled) with the
+count so far, and the node goes on with the next message (the next joint state is then drawn);
+the counts are logged again at shutdown.
 """
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass, field
 
 import numpy as np
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
@@ -39,12 +44,12 @@ from g2p_common.names import JOINT_NAMES, N_JOINTS, N_TENDONS
 from g2p_common.node_main import run_node
 from g2p_common.params import ParamBinder
 from g2p_common.qos import LATCHED
-from g2p_common.timeutil import stamp_to_ns
 from g2p_common.validate import BadArrayError, finite_array
 from g2p_learner.markers import MarkerScene, SceneSettings
 from g2p_msgs.msg import QuadKinematics, TendonState
 
 MARKERS_TOPIC = "/quad/markers"
+_STAMP_LE, _STAMP_BE = struct.Struct("<iI"), struct.Struct(">iI")
 DEFAULT_CYCLE_S = 3.6
 """Reach of the foot paths (s) until a task's cycle arrives (the trot's period in config/)."""
 _WARN_THROTTLE_S = 2.0
@@ -145,33 +150,50 @@ class VisualizerNode(Node):
         self.published = 0
         self._orders: dict[tuple[str, ...], np.ndarray] = {}
         self._pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, MARKERS_QOS)
-        self.create_subscription(JointState, "/quad/joint_states", self._on_joint_state, INPUT_QOS)
-        self.create_subscription(TendonState, "/quad/tendon_state", self._on_tendon_state, INPUT_QOS)
-        self.create_subscription(QuadKinematics, "/g2p/desired", self._on_desired, INPUT_QOS)
+        self._tension_raw: bytes | None = None
+        # Raw subscriptions: a message is decoded only if it is drawn (its stamp is read from the bytes).
+        self.create_subscription(JointState, "/quad/joint_states", self._on_joint_state, INPUT_QOS, raw=True)
+        self.create_subscription(TendonState, "/quad/tendon_state", self._on_tendon_state, INPUT_QOS, raw=True)
+        self.create_subscription(QuadKinematics, "/g2p/desired", self._on_desired, INPUT_QOS, raw=True)
         self.create_subscription(JointTrajectory, "/trajectory/cycle", self._on_cycle, LATCHED)
         self.get_logger().info(
             f"publishing {MARKERS_TOPIC} in frame '{cfg.frame_id}' at {cfg.rate_hz:g} Hz of robot time; "
             f"foot paths over {'the task period' if cfg.trail_s == 0 else f'{cfg.trail_s:g} s'}")
 
     # --------------------------------------------------------------- callbacks
-    def _on_joint_state(self, msg: JointState) -> None:
-        stamp_ns = stamp_to_ns(msg.header.stamp)
-        q = self._angles("joint_states", msg.name, msg.position)
-        if q is None or not self.scene.due(stamp_ns):
+    def _on_joint_state(self, data: bytes) -> None:
+        stamp_ns = self._stamp_ns("joint_states", data)
+        if stamp_ns is None or not self.scene.due(stamp_ns):
             return
+        msg = self._decode("joint_states", data, JointState)
+        q = None if msg is None else self._angles("joint_states", msg.name, msg.position)
+        if q is None:
+            return
+        self._update_tensions()
         self._pub.publish(self.scene.update(stamp_ns, q, self._window_s))
         self.published += 1
 
-    def _on_tendon_state(self, msg: TendonState) -> None:
+    def _on_tendon_state(self, data: bytes) -> None:
+        self._tension_raw = data  # decoded when the next markers are drawn
+
+    def _update_tensions(self) -> None:
+        data, self._tension_raw = self._tension_raw, None
+        msg = None if data is None else self._decode("tendon_state", data, TendonState)
+        if msg is None:
+            return
         try:
             self.scene.set_tensions(finite_array(msg.tension, N_TENDONS, "tendon tensions"))
         except BadArrayError as exc:
             self._reject("tendon_state", str(exc))
 
-    def _on_desired(self, msg: QuadKinematics) -> None:
-        q = self._angles("desired", msg.joint_names, msg.position)
+    def _on_desired(self, data: bytes) -> None:
+        stamp_ns = self._stamp_ns("desired", data)
+        if stamp_ns is None or not self.scene.wants_desired(stamp_ns):
+            return
+        msg = self._decode("desired", data, QuadKinematics)
+        q = None if msg is None else self._angles("desired", msg.joint_names, msg.position)
         if q is not None:
-            self.scene.add_desired(stamp_to_ns(msg.header.stamp), q)
+            self.scene.add_desired(stamp_ns, q)
 
     def _on_cycle(self, msg: JointTrajectory) -> None:
         if self.config.trail_s > 0:
@@ -182,6 +204,21 @@ class VisualizerNode(Node):
             self._reject("cycle", str(exc))
 
     # ----------------------------------------------------------------- helpers
+    def _stamp_ns(self, topic: str, data: bytes) -> int | None:
+        """The header stamp of a serialized message (CDR: 4 bytes of encapsulation, then sec, nanosec)."""
+        if len(data) < 12 or data[0] != 0 or data[1] not in (0, 1):
+            self._reject(topic, f"not a CDR message with a header ({len(data)} bytes)")
+            return None
+        sec, nanosec = (_STAMP_LE if data[1] == 1 else _STAMP_BE).unpack_from(data, 4)
+        return sec * 1_000_000_000 + nanosec
+
+    def _decode(self, topic: str, data: bytes, cls: type):
+        try:
+            return deserialize_message(data, cls)
+        except Exception as exc:  # the C deserializer raises assorted errors on bad bytes
+            self._reject(topic, f"cannot decode {len(data)} bytes as {cls.__name__}: {exc}")
+            return None
+
     def _angles(self, topic: str, names, position) -> np.ndarray | None:
         """The 8 angles in the interface's order, or None (counted and logged) if the message is bad."""
         key = tuple(names)
