@@ -1,0 +1,151 @@
+"""One learning job at a time over the real graph: a second caller is refused at once, a caller
+that is killed stops its job (which keeps what it learned), and the learner stops cleanly on
+SIGINT and SIGTERM while a job runs."""
+from __future__ import annotations
+
+import os
+import re
+import signal
+import threading
+import time
+
+import pytest
+from conftest import wait_for
+from learn_graph import PY, UNCLEAN, ActionProbe, data_set_size, start_graph, start_learner, wait_ready
+from rosnode import TestNode
+
+from g2p_msgs.action import Babbling
+from g2p_msgs.msg import QuadKinematics
+from g2p_msgs.srv import Babble, Refine
+
+pytestmark = pytest.mark.ros
+
+# Fast DDS drops a participant that stopped announcing itself after its lease: 2 s here, instead
+# of the default 20 s, for the caller that the test kills.
+_SHORT_LEASE = """<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <participant profile_name="short_lease" is_default_profile="true">
+    <rtps><builtin><discovery_config>
+      <leaseDuration><sec>2</sec></leaseDuration>
+      <leaseAnnouncement><nanosec>500000000</nanosec></leaseAnnouncement>
+    </discovery_config></builtin></rtps>
+  </participant>
+</profiles>
+"""
+
+_CALLER = """
+import rclpy
+from rclpy.node import Node
+from g2p_msgs.srv import Babble
+rclpy.init()
+node = Node("doomed_caller")
+client = node.create_client(Babble, "/g2p/babble")
+assert client.wait_for_service(timeout_sec=60)
+future = client.call_async(Babble.Request(duration=300.0, seed=8))
+print("called", flush=True)
+rclpy.spin_until_future_complete(node, future, timeout_sec=600)
+"""
+
+
+def _call_in_thread(tn: TestNode, srv_type, name: str, request, out: dict) -> threading.Thread:
+    def run() -> None:
+        try:
+            out["response"] = tn.call(srv_type, name, request, timeout_s=300)
+        except TimeoutError as exc:
+            out["error"] = exc
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    return t
+
+
+def test_a_second_caller_is_refused_at_once_and_changes_nothing(procs, tmp_path):
+    learner = start_graph(procs, tmp_path, seed=6)
+    wait_ready(procs, learner)
+    with TestNode("caller_a") as a, TestNode("caller_b") as b:
+        goals = ActionProbe(b, Babbling, "/g2p/babbling")
+        first: dict = {}
+        t = _call_in_thread(a, Babble, "/g2p/babble", Babble.Request(duration=12.0, seed=6), first)
+        wait_for(lambda: "babbling for 12 s" in procs.output(learner), 60, "the first babbling run to start")
+        t0 = time.monotonic()
+        second = b.call(Babble, "/g2p/babble", Babble.Request(duration=2.0, seed=1), timeout_s=60)
+        refused_s = time.monotonic() - t0
+        refine = b.call(Refine, "/g2p/refine", Refine.Request(trials=1, trial_duration=2.0), timeout_s=60)
+        goal = goals.send(Babbling.Goal(duration=2.0, seed=1))
+        t.join(300)
+    assert "response" in first, first
+    assert first["response"].success, first["response"].message
+    # Refused at once, saying what runs and how far it has got.
+    assert not second.success and refused_s < 10, (second.message, refused_s)
+    assert re.match(r"busy: babble running \(service /g2p/babble\), (training, )?[0-9.]+ s of 12 s robot time$",
+                    second.message), second.message
+    assert not refine.success and refine.message.startswith("busy: babble running"), refine.message
+    assert not goal.accepted
+    log = procs.output(learner)
+    assert "babble: refused: busy: babble running" in log and "refine: refused: busy:" in log
+    assert "/g2p/babbling goal rejected: busy: babble running" in log
+    # The refused calls changed nothing: one babbling run in the data set, and trial 1 next.
+    assert data_set_size(first["response"].message) == first["response"].samples
+    assert log.count("babbling for ") == 1
+    with TestNode("caller_c") as c:
+        r = c.call(Refine, "/g2p/refine", Refine.Request(trials=1, trial_duration=2.0), timeout_s=300)
+    assert r.success, r.message
+    assert r.results[0].trial == 1 and r.results[0].dataset_size > first["response"].samples
+
+
+def test_a_killed_caller_stops_its_job_which_keeps_what_it_learned(procs, tmp_path):
+    learner = start_graph(procs, tmp_path, seed=8)
+    wait_ready(procs, learner)
+    lease = tmp_path / "short_lease.xml"
+    lease.write_text(_SHORT_LEASE)
+    caller = procs.start([PY, "-c", _CALLER], name="doomed_caller", env={"FASTRTPS_DEFAULT_PROFILES_FILE": str(lease)})
+    wait_for(lambda: "babbling for 300 s" in procs.output(learner), 60, "the caller's babbling run to start")
+    time.sleep(1.0)
+    os.killpg(caller.pid, signal.SIGKILL)
+    caller.wait(10)
+    killed = time.monotonic()
+    line = wait_for(lambda: re.search(r"babble: stopped: .*", procs.output(learner)), 120,
+                    "the learner to stop the dead caller's job")
+    stopped = line.group(0)
+    assert time.monotonic() - killed < 60
+    assert "the caller left the graph (node doomed_caller)" in stopped, stopped
+    recorded = float(re.search(r"stopped after ([0-9.]+) s of 300 s of babbling", stopped).group(1))
+    assert 1.0 <= recorded < 300.0, stopped
+    assert "trained on what was recorded" in stopped, stopped
+    kept = data_set_size(stopped)
+    # The next call runs at once, on top of what the stopped run left.
+    with TestNode("next_caller") as tn:
+        r = tn.call(Babble, "/g2p/babble", Babble.Request(duration=3.0, seed=9), timeout_s=300)
+    assert r.success, r.message
+    assert data_set_size(r.message) == kept + r.samples
+
+
+def _assert_clean(procs, learner) -> None:
+    log = procs.output(learner)
+    assert not [w for w in UNCLEAN if w in log], log[-3000:]
+
+
+def test_sigint_and_sigterm_while_a_job_runs_stop_the_learner_cleanly(procs, tmp_path):
+    learner = start_graph(procs, tmp_path, seed=10)
+    wait_ready(procs, learner)
+    with TestNode("caller") as tn:
+        out: dict = {}
+        _call_in_thread(tn, Babble, "/g2p/babble", Babble.Request(duration=300.0, seed=10), out)
+        wait_for(lambda: "babbling for 300 s" in procs.output(learner), 60, "the babbling run to start")
+        time.sleep(1.0)
+        os.killpg(learner.pid, signal.SIGINT)
+        assert learner.wait(30) == 0
+        _assert_clean(procs, learner)
+        assert "babble: stopped: " in procs.output(learner) or "babble: stopped: " in str(out)
+
+        # Again with SIGTERM, in a refinement trial.
+        learner = start_learner(procs, tmp_path, seed=10, name="learner_2")
+        wait_ready(procs, learner)
+        assert tn.call(Babble, "/g2p/babble", Babble.Request(duration=3.0, seed=10), timeout_s=300).success
+        _call_in_thread(tn, Refine, "/g2p/refine", Refine.Request(trials=3, trial_duration=30.0), out)
+        assert tn.collect("/g2p/desired", QuadKinematics, n=1, timeout_s=60), "the trial did not start"
+        time.sleep(1.0)
+        os.killpg(learner.pid, signal.SIGTERM)
+        assert learner.wait(30) == 0
+    _assert_clean(procs, learner)
+    assert "refine: stopped after 0 of 3 trials: the node is shutting down" in procs.output(learner)
