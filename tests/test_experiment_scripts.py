@@ -136,6 +136,7 @@ def _check_results(out: Path, n_trials: int) -> list[dict[str, str]]:
     with open(out / "summary.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == n_trials
+    assert "name: /quad/markers" in (out / "bag" / "metadata.yaml").read_text(), "the markers are recorded"
     bag = _read_bag(out / "bag")
     assert [int(m.trial) for m in bag["trials"]] == [int(r["trial"]) for r in rows] == list(range(1, n_trials + 1))
     dt_ns = 10_000_000  # 100 Hz control
