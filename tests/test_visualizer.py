@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import re
+import subprocess
 import sys
 import time
 
@@ -353,3 +355,19 @@ def test_markers_are_paced_on_a_grid_of_robot_time():
     assert scene.due(10_000_000_000)
     scene.update(10_000_000_000, q, window_s=1.0)
     assert not scene.due(10_030_000_000) and scene.due(10_040_000_000)
+
+
+@pytest.mark.parametrize(("args", "env", "want"), [([], {}, "True"), (["--no-markers"], {}, "False"),
+                                                  ([], {"G2P_MARKERS": "false"}, "False")])
+def test_experiment_records_markers_unless_told_not_to(args, env, want):
+    script = f"""
+        set -euo pipefail
+        source "{REPO}/scripts/lib/common.sh"; source "{REPO}/scripts/lib/experiment.sh"
+        g2p_exp_parse_args "$@"
+        eval "$("{PY}" -m g2p_learner.experiment shell --config "{CFG}/experiment.yaml" "${{G2P_SETS[@]/#/--set=}}")"
+        echo "markers=$G2P_MARKERS"
+    """
+    env = {k: v for k, v in os.environ.items() if not k.startswith("G2P_")} | env
+    out = subprocess.run(["bash", "-c", script, "_", *args], capture_output=True, text=True, env=env, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == f"markers={want}"
