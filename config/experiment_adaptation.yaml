@@ -28,12 +28,12 @@ adaptation:
   recovery_ratio: 1.5    # goal: back within this factor of the pre-change RMSE ...
   recovery_within: 5     # ... within this many refinements on the changed plant
   forget_tolerance: 0.1  # goal: original plant afterwards no worse than before (+10 % noise)
-  # Learner parameters for the whole run, passed as -p overrides. `contexts`: the learner's
+  # Learner parameters for the whole run, passed as -p overrides. `conditions.enabled`: the learner's
   # library of maps, one per plant condition (g2p_learner/contexts.py): a trial that the maps
   # which ran it predict far worse than their own recent trials means the plant changed; a
   # stored condition is then tried for one trial and taken back if it runs the task about as
   # well as before, otherwise a new condition starts; training weighs the current condition's
-  # trials fully and the other conditions' at context_share of that (README_learner.md has the
-  # measurements against plain appending).
+  # trials fully and the other conditions' at conditions.share of that (docs/results.md,
+  # "Learning", has the measurements against plain appending).
   learner:
-    contexts: true
+    conditions.enabled: true

@@ -69,3 +69,47 @@ def test_runtime_change_validated_and_reported(make_node):
     assert not wrong_type.successful and "amplitude" in wrong_type.reason
     read_only = node.set_parameters([Parameter("count", value=5)])[0]
     assert not read_only.successful and binder.config.count == 3
+
+
+@dataclasses.dataclass(frozen=True)
+class Preset:
+    preset: str = "fast"
+    period: float = 2.0
+    count: int = 3
+
+    def with_preset(self, name):
+        if name not in ("fast", "slow"):
+            raise ValueError(f"preset must be fast or slow, got {name!r}")
+        return dataclasses.replace(self, preset=name, **({"period": 8.0, "count": 1} if name == "slow" else {}))
+
+
+def test_a_preset_gives_the_defaults_and_explicit_values_override_it(make_node):
+    plain = ParamBinder(make_node(), Preset())
+    assert plain.config == Preset()
+    slow = ParamBinder(make_node([Parameter("preset", value="slow")]), Preset())
+    assert slow.config == Preset(preset="slow", period=8.0, count=1)
+    node = make_node([Parameter("count", value=5), Parameter("preset", value="slow")])
+    mixed = ParamBinder(node, Preset())
+    assert mixed.config == Preset(preset="slow", period=8.0, count=5)
+    assert node.get_parameter("period").value == 8.0  # the declared default is the preset's
+    with pytest.raises(ValueError, match="fast or slow"):
+        ParamBinder(make_node([Parameter("preset", value="medium")]), Preset())
+
+
+@dataclasses.dataclass(frozen=True)
+class Grouped:
+    kp: float = dataclasses.field(default=400.0, metadata={"dynamic": True})
+    seed: int = 0
+
+    @staticmethod
+    def param_name(name):
+        return {"kp": "feedback.kp"}.get(name, name)
+
+
+def test_parameters_take_the_names_the_settings_give(make_node):
+    node = make_node([Parameter("feedback.kp", value=300)])
+    binder = ParamBinder(node, Grouped())
+    assert binder.config == Grouped(kp=300.0)
+    assert not node.has_parameter("kp") and binder.param_name("kp") == "feedback.kp"
+    assert node.set_parameters([Parameter("feedback.kp", value=250.0)])[0].successful
+    assert binder.config.kp == 250.0

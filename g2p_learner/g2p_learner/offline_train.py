@@ -51,6 +51,7 @@ import yaml
 
 from g2p_common.names import JOINT_NAMES, N_JOINTS, N_TENDONS
 from g2p_learner.bag_reader import Bag, BagError, decode
+from g2p_learner.param_names import field_name, flatten, param_name
 from g2p_learner.session import BABBLE, IDLE, REFINE, LearnerConfig, LearnerSession, RequestError
 
 TOPIC_JOINTS = "/quad/joint_states"
@@ -336,13 +337,24 @@ def _coerce(name: str, value: Any, default: Any) -> Any:
 
 
 def apply_settings(cfg: LearnerConfig, values: dict[str, Any], strict: bool) -> LearnerConfig:
-    """Settings with ``values`` applied (unknown names: an error if strict, else ignored)."""
+    """Settings with ``values`` applied (unknown names: an error if strict, else ignored).
+
+    A ``preset`` among them is applied first, as the node does: the other values override it.
+    """
+    preset = values.get("preset")
+    if preset is not None and preset != cfg.preset:
+        try:
+            cfg = cfg.with_preset(str(preset))
+        except ValueError as exc:
+            raise OfflineError(f"learner setting preset: {exc}") from None
     names = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}
     changes = {}
-    for k, v in values.items():
+    for k, v in flatten(values).items():
+        k = field_name(k)
         if k not in names:
             if strict:
-                raise OfflineError(f"unknown learner setting {k!r}; settings are: {', '.join(sorted(names))}")
+                raise OfflineError(f"unknown learner setting {k!r}; settings are: "
+                                   f"{', '.join(sorted(param_name(n) for n in names))}")
             continue
         changes[k] = _coerce(k, v, names[k])
     return dataclasses.replace(cfg, **changes)
@@ -407,7 +419,7 @@ def train(recording: Recording, base: LearnerConfig, overrides: dict[str, Any], 
         OfflineError: for settings that do not validate, or an unreadable checkpoint.
     """
     events = list(recording.params) if use_bag_params else []
-    declared = {name for ev in events for name in ev.values}
+    declared = {field_name(name) for ev in events for name in ev.values}
     older = {name: value for name, value in ADDED_LATER.items() if events and name not in declared}
     if older:
         said = ", ".join(f"{k}={v}" for k, v in sorted(older.items()))

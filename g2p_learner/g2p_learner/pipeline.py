@@ -7,7 +7,7 @@ command delay). Training happens between phases with the robot idle (zero activa
 the graph. It runs the physics about a hundred times faster than real time, which makes it
 the place to tune the learner; what is tuned here is then confirmed over the real graph.
 
-    python -m g2p_learner.pipeline --babble 300 --trials 15 --trial-duration 20
+    python -m g2p_learner.pipeline --babble 300 --trials 15 --trial-duration 20 [--preset paper]
 """
 from __future__ import annotations
 
@@ -20,6 +20,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from g2p_learner.param_names import field_name
+from g2p_learner.presets import PRESET_NAMES
 from g2p_learner.session import BabbleOutcome, LearnerConfig, LearnerSession, TrialOutcome
 
 
@@ -132,6 +134,8 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--trials", type=int, default=15)
     p.add_argument("--trial-duration", type=float, default=20.0)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--preset", default="default", choices=PRESET_NAMES,
+                   help="paper: the seed paper's G2P as written; default: what measures best (--set overrides it)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="learner setting, e.g. --set feedback=false --set hidden=64")
     p.add_argument("--plant", action="append", default=[], metavar="NAME=VALUE",
@@ -159,11 +163,15 @@ def _coerce(template, text: str):
 
 
 def setting_changes(obj, pairs: Sequence[str]) -> dict:
-    """``NAME=VALUE`` strings as {name: value}, each value of the type of ``obj``'s field (SystemExit if unknown)."""
+    """``NAME=VALUE`` strings as {field: value}, each value of the type of ``obj``'s field (SystemExit if unknown).
+
+    NAME is a field of ``obj`` or, for the learner, its parameter name (``maps.hidden``).
+    """
     changes = {}
     for pair in pairs:
         name, _, value = pair.partition("=")
-        if not hasattr(obj, name):
+        name = field_name(name)
+        if not (hasattr(obj, name) and name in {f.name for f in dataclasses.fields(obj)}):
             raise SystemExit(f"unknown setting {name!r}")
         changes[name] = _coerce(getattr(obj, name), value)
     return changes
@@ -191,7 +199,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parse(argv)
     if not 0.0 <= args.idle_before <= 3600.0:
         raise SystemExit(f"--idle-before must be in 0..3600 s, got {args.idle_before}")
-    learner = _apply(LearnerConfig(seed=args.seed), args.set)
+    learner = _apply(LearnerConfig.for_preset(args.preset, seed=args.seed), args.set)
     plant = _apply(PlantConfig(seed=args.seed), args.plant)
     task = make_task(args.task, **task_settings(args.task_set))
     t0 = time.perf_counter()
@@ -203,7 +211,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     oracle = float(np.degrees(np.mean(rig.oracle_trial(args.trial_duration)))) if args.oracle else float("nan")
     rm = [np.degrees(o.rmse_mean) for o in results]
     last5 = float(np.median(rm[-5:])) if len(rm) >= 5 else float("nan")
-    print(f"summary: first {rm[0]:.3f} deg, last {rm[-1]:.3f} deg, median of last 5 {last5:.3f} deg, "
+    print(f"summary: preset {learner.preset}, first {rm[0]:.3f} deg, last {rm[-1]:.3f} deg, "
+          f"median of last 5 {last5:.3f} deg, "
           f"babble loss {b.train_loss:.5f}, wall {wall:.1f} s, sim {rig.plant.time_s:.0f} s, "
           f"retrain {np.mean([o.train_seconds for o in results]):.2f} s mean"
           + (f", oracle {oracle:.3f} deg" if args.oracle else ""))

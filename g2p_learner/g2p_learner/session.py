@@ -30,6 +30,8 @@ from g2p_learner.contexts import ContextConfig, ContextLibrary, EarlySwitch
 from g2p_learner.dataset import Dataset, Segment, Smoothing, Weighting
 from g2p_learner.delay import DelayEstimate, delayed_gains, estimate_delay
 from g2p_learner.inverse_map import InverseMaps, MapConfig
+from g2p_learner.param_names import param_name
+from g2p_learner.presets import PRESET_NAMES, preset_settings
 from g2p_learner.refinement import _LEG_OF_JOINT, FeedbackConfig, TrialController, TrialLog
 from g2p_learner.task_memory import Feedforward, MemoryConfig, load_memory, save_memory
 
@@ -62,8 +64,17 @@ class RequestError(ValueError):
 
 @dataclass(frozen=True)
 class LearnerConfig:
-    """Every setting of the learner (the node's ROS parameters, one field each)."""
+    """Every setting of the learner (the node's ROS parameters, one field each, named by
+    :meth:`param_name`: in groups, ``maps.hidden``, ``feedback.kp``, ...).
 
+    The field defaults are the ``default`` preset. ``preset`` names the preset the other
+    settings started from: build a config of another preset with :meth:`for_preset` (settings
+    given there override the preset); the constructor does not apply it.
+    """
+
+    preset: str = field(default="default", metadata={
+        "doc": "paper: the seed paper's G2P as written (g2p_learner.presets); default: what measures best; "
+               "settings given explicitly override it"})
     seed: int = field(default=0, metadata={"doc": "seed of babbling, weight init and batch order"})
     trial_duration: float = field(default=20.0, metadata={"doc": "default refinement trial length (s)",
                                                           "dynamic": True})
@@ -231,6 +242,28 @@ class LearnerConfig:
     checkpoint_dir: str = field(default="", metadata={"doc": "checkpoint folder ('' = none)"})
     resume: bool = field(default=False, metadata={"doc": "continue from the checkpoint in checkpoint_dir"})
 
+    @classmethod
+    def for_preset(cls, preset: str = "default", **overrides):
+        """The settings of ``preset`` (``paper`` or ``default``), with ``overrides`` on top.
+
+        Raises:
+            ValueError: for an unknown preset.
+        """
+        return cls(**{**preset_settings(preset), "preset": preset, **overrides})
+
+    @staticmethod
+    def param_name(name: str) -> str:
+        """The ROS parameter name of the field ``name`` (``hidden`` -> ``maps.hidden``; g2p_learner.param_names)."""
+        return param_name(name)
+
+    def with_preset(self, preset: str):
+        """These settings with ``preset``'s applied on top (what the node does first with ``-p preset:=``).
+
+        Raises:
+            ValueError: for an unknown preset.
+        """
+        return replace(self, preset=preset, **preset_settings(preset))
+
     # ------------------------------------------------------------------ derived settings
     def babble(self) -> BabbleConfig:
         return BabbleConfig(self.babble_low, self.babble_high, self.babble_hold, self.babble_hold_min,
@@ -269,6 +302,8 @@ class LearnerConfig:
 
     def validate(self) -> None:
         """Raise ValueError with the reason for any setting that cannot work."""
+        if self.preset not in PRESET_NAMES:
+            raise ValueError(f"preset must be one of {', '.join(PRESET_NAMES)}, got {self.preset!r}")
         self.memory_config().validate()
         if not 0 < self.trial_duration <= MAX_PHASE_S:
             raise ValueError(f"trial_duration must be in (0, {MAX_PHASE_S:g}] s, got {self.trial_duration}")

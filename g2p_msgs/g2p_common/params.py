@@ -6,6 +6,15 @@ ROS parameter per field, builds the dataclass from the values given at start, ch
 later ``ros2 param set`` with the node's ``validate`` function before it is accepted (a bad
 value is refused with the validator's reason), and hands the new dataclass to ``on_change``
 after it is accepted. Fields not marked dynamic are read-only after start.
+
+Names: a dataclass with a static method ``param_name(field_name)`` names its parameters by it
+(e.g. dotted group names, ``maps.hidden``, which YAML parameter files nest); otherwise each
+parameter is named as its field.
+
+Presets: a dataclass with a field ``preset`` and a method ``with_preset(name)`` (returning the
+settings with that preset's values on top) gets its ``preset`` parameter declared first; the
+preset's values are then the defaults of every other parameter, so that a value given
+explicitly (``-p``, a parameter file) overrides the preset and the rest follow it.
 """
 from __future__ import annotations
 
@@ -96,32 +105,47 @@ class ParamBinder(Generic[C]):
         self._node = node
         self._validate = validate or (lambda cfg: None)
         self._on_change = on_change
-        self._fields: dict[str, tuple[dataclasses.Field, Any, type | None]] = {}
-        values: dict[str, Any] = {}
-        for field in dataclasses.fields(defaults):
+        self._fields: dict[str, tuple[dataclasses.Field, Any, type | None]] = {}  # by parameter name
+        namer = getattr(defaults, "param_name", None)
+        self._names: dict[str, str] = {}  # field name -> parameter name
+        values: dict[str, Any] = {}  # by field name
+        fields = list(dataclasses.fields(defaults))
+        has_presets = "preset" in {f.name for f in fields} and callable(getattr(defaults, "with_preset", None))
+        if has_presets:
+            fields.sort(key=lambda f: f.name != "preset")  # the preset first, the rest in their order
+        for field in fields:
+            if has_presets and field.name != "preset" and values["preset"] != defaults.preset:
+                # The preset was declared first: its values are the defaults of the rest.
+                defaults = defaults.with_preset(values["preset"])
             default = getattr(defaults, field.name)
+            name = namer(field.name) if callable(namer) else field.name
+            self._names[field.name] = name
             ptype, elem = _field_kind(field, default)
             dynamic = bool(field.metadata.get("dynamic", False))
             # Float parameters take whole numbers too; their type is checked in _coerce.
             numeric = (elem or type(default)) is float
             descriptor = ParameterDescriptor(
-                name=field.name,
+                name=name,
                 type=ParameterType.PARAMETER_NOT_SET if numeric else ptype,
                 description=field.metadata.get("doc", ""),
                 read_only=not dynamic,
                 dynamic_typing=numeric,
             )
             declared = node.declare_parameter(
-                field.name, list(default) if elem is not None else default, descriptor
+                name, list(default) if elem is not None else default, descriptor
             )
-            self._fields[field.name] = (field, default, elem)
-            values[field.name] = _coerce(field.name, declared.value, default, elem)
+            self._fields[name] = (field, default, elem)
+            values[field.name] = _coerce(name, declared.value, default, elem)
         config = dataclasses.replace(defaults, **values)
         self._validate(config)
         self._config: C = config
         self._pending: C | None = None
         node.add_on_set_parameters_callback(self._on_set)
         node.add_post_set_parameters_callback(self._post_set)
+
+    def param_name(self, field_name: str) -> str:
+        """The parameter name of a field of the settings."""
+        return self._names[field_name]
 
     @property
     def config(self) -> C:
@@ -133,8 +157,8 @@ class ParamBinder(Generic[C]):
         for p in params:
             if p.name not in self._fields:
                 continue  # e.g. use_sim_time, handled by rclpy
-            _, default, elem = self._fields[p.name]
-            changes[p.name] = _coerce(p.name, p.value, default, elem)
+            field, default, elem = self._fields[p.name]
+            changes[field.name] = _coerce(p.name, p.value, default, elem)
         return dataclasses.replace(self._config, **changes)
 
     def _on_set(self, params: list[Parameter]) -> SetParametersResult:
