@@ -307,6 +307,7 @@ def test_foxglove_layout_panels_and_topics_exist():
     assert three_d["followTf"] == VisualizerConfig().frame_id and three_d["topics"]["/quad/markers"]["visible"]
     paths = [p["value"] for c in configs.values() for p in c.get("paths", [])]
     paths += [c["topicPath"] for c in configs.values() if "topicPath" in c]
+    paths += [c["xAxisPath"]["value"] for c in configs.values() if "xAxisPath" in c]
     named = set(three_d["topics"])
     for path in paths:
         if path in LAYOUT_TOPICS:
