@@ -123,7 +123,8 @@ def desired_angles(t_s: float) -> np.ndarray:
 
 
 def write_run(folder: Path, offsets_rad: list[np.ndarray], trial_s: float = 4.0, change_after: int | None = None,
-              restore_after: int | None = None, reported_scale: float = 1.0, shuffled_names: bool = False) -> Path:
+              restore_after: int | None = None, reported_scale: float = 1.0, shuffled_names: bool = False,
+              preset: str = "") -> Path:
     """A bag of idle ticks, babbling, then one trial per offset vector.
 
     In trial i the measured angles are the desired plus ``offsets_rad[i]`` in the trial's last
@@ -165,6 +166,12 @@ def write_run(folder: Path, offsets_rad: list[np.ndarray], trial_s: float = 4.0,
             type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=values))]
         bag.write("/parameter_events", ev, t_ns + 10_000)  # received after the last trial's result
 
+    if preset:  # the learner declaring its parameters at start
+        ev = ParameterEvent(node="/learner")
+        ev.stamp = _stamp(t_ns)
+        ev.new_parameters = [Parameter(name="preset", value=ParameterValue(
+            type=ParameterType.PARAMETER_STRING, string_value=preset))]
+        bag.write("/parameter_events", ev, t_ns)
     zero = np.zeros(N_JOINTS)
     for _ in range(50):
         tick(zero, 0, 0, None)
@@ -206,6 +213,15 @@ def _csv(path: Path) -> list[dict[str, str]]:
 
 
 # ----------------------------------------------------------------------------- tests
+def test_the_summary_names_the_learners_preset(tmp_path):
+    from g2p_learner.report import make_report
+
+    rep = make_report(write_run(tmp_path / "bag", _offsets(2), preset="paper"), tmp_path / "out")
+    assert "Learner preset: paper" in rep.files["summary_txt"].read_text()
+    plain = make_report(write_run(tmp_path / "bag2", _offsets(2)), tmp_path / "out2")
+    assert "preset" not in plain.files["summary_txt"].read_text()
+
+
 def test_recomputed_rmse_is_the_last_half_error(tmp_path):
     from g2p_learner.report import make_report
 

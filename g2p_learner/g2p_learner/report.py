@@ -139,6 +139,7 @@ class Run:
     control_dt_s: float
     counts: dict[str, int]
     warnings: list[str] = field(default_factory=list)
+    preset: str = ""  # the learner's preset, as declared on /parameter_events ('' = not recorded)
 
 
 def bag_files(path: Path) -> list[Path]:
@@ -257,6 +258,7 @@ def read_run(path: Path) -> Run:
     desired: dict[int, np.ndarray] = {}
     measured: dict[int, np.ndarray] = {}
     events: list[PlantEvent] = []
+    preset = ""
     mode_ticks: dict[int, int] = {}
     counts = dict.fromkeys(REPORT_TOPICS, 0)
     activation_stamps: list[int] = []
@@ -300,6 +302,8 @@ def read_run(path: Path) -> Run:
                 context=int(getattr(msg, "context", 0))))
         elif topic == TOPIC_PARAMETER_EVENTS:
             for group, declared in ((msg.new_parameters, True), (msg.changed_parameters, False)):
+                if str(msg.node).rsplit("/", 1)[-1] == "learner":
+                    preset = next((str(_parameter_value(p.value)) for p in group if p.name == "preset"), preset)
                 values = {p.name: _parameter_value(p.value) for p in group if p.name in PLANT_PARAMETERS}
                 if values:
                     events.append(PlantEvent(str(msg.node), values, declared, len(trials)))
@@ -312,7 +316,7 @@ def read_run(path: Path) -> Run:
         raise ReportError(f"bag {path} lacks {TOPIC_DESIRED if not desired else TOPIC_JOINTS}: "
                           f"the report needs desired and measured angles of each trial")
     dt_s = _control_period_s(sorted(measured) if len(measured) > 2 else activation_stamps)
-    return Run(path, trials, desired, measured, events, mode_ticks, dt_s, counts, warnings)
+    return Run(path, trials, desired, measured, events, mode_ticks, dt_s, counts, warnings, preset)
 
 
 def _control_period_s(stamps_ns: Sequence[int]) -> float:
@@ -522,6 +526,8 @@ def format_table(trials: Sequence[TrialEval], phases: Sequence[PlantPhase], run:
     short = [n.replace("_hip", " hip").replace("_knee", " kn") for n in JOINT_NAMES]
     with_plant = len(phases) > 1
     lines = []
+    if run.preset:
+        lines.append(f"Learner preset: {run.preset} (g2p_learner.presets).")
     babble_ticks = run.mode_ticks.get(1, 0)
     if babble_ticks and np.isfinite(run.control_dt_s):
         lines.append(f"Babbling: {babble_ticks * run.control_dt_s:.1f} s of robot time; "
