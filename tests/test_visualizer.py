@@ -119,7 +119,7 @@ def test_scene_draws_fk_paths_and_tension_colours():
     assert np.array_equal(points_of(by[(NS_DESIRED, 2)])[-1], foot_positions(qs[-1][::-1].copy())[2])
     colours = by[(NS_TENDONS, 0)].colors
     assert (colours[0].r, colours[0].g, colours[0].b) == pytest.approx(tension_rgba(0.0, 10.0)[:3])
-    assert (colours[-1].r, colours[-1].g, colours[-1].b) == pytest.approx((0.9, 0.1, 0.1))
+    assert (colours[-1].r, colours[-1].g, colours[-1].b) == pytest.approx((0.85, 0.05, 0.05))
     # Not due twice in one sample period; no desired for a cycle: the desired path is deleted.
     assert not scene.due(len(qs) * 10_000_000 - 5_000_000)
     for k in range(len(qs), len(qs) + 60):

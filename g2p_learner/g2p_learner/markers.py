@@ -18,7 +18,7 @@ joints          0      SPHERE_LIST   hips then knees (8 points)
 feet            0      SPHERE_LIST   the four feet, legs in order
 tendons         0      LINE_LIST     every tendon's path, segment by segment, tendons in the
                                      interface's order; each vertex coloured by its tendon's
-                                     tension (blue slack, yellow half, red ``max_tension_n``)
+                                     tension (blue slack ... red at ``max_tension_n``)
 desired_path    0..3   LINE_STRIP    each foot's desired path over the last cycle
 actual_path     0..3   LINE_STRIP    each foot's measured path over the last cycle
 ==============  =====  ============  =====================================================
@@ -52,11 +52,13 @@ NS_ACTUAL = "actual_path"
 LEG_RGBA = {"f": (0.85, 0.55, 0.2, 1.0), "h": (0.2, 0.55, 0.85, 1.0)}  # as the simulated model
 DESIRED_RGBA = (0.1, 0.7, 0.25, 0.9)
 SLACK_RGBA = (0.55, 0.55, 0.6, 1.0)
-_TENSION_STOPS = np.array([[0.2, 0.4, 1.0], [1.0, 0.85, 0.1], [0.9, 0.1, 0.1]])  # 0, half, full tension
+# Tension colour scale, evenly spaced from 0 N to max_tension_n: blue, cyan, yellow-green, orange, red.
+_TENSION_STOPS = np.array([[0.15, 0.3, 1.0], [0.0, 0.75, 0.9], [0.6, 0.85, 0.1], [1.0, 0.55, 0.0],
+                           [0.85, 0.05, 0.05]])
 
 
 def tension_rgba(tension_n: float, max_tension_n: float) -> tuple[float, float, float, float]:
-    """Colour of a tendon: blue when slack, yellow at half of ``max_tension_n``, red at or above it."""
+    """Colour of a tendon: blue when slack, through cyan, yellow-green and orange, red at ``max_tension_n``."""
     u = min(max(tension_n / max_tension_n, 0.0), 1.0) * (len(_TENSION_STOPS) - 1)
     i = min(int(u), len(_TENSION_STOPS) - 2)
     c = _TENSION_STOPS[i] + (u - i) * (_TENSION_STOPS[i + 1] - _TENSION_STOPS[i])

@@ -27,7 +27,7 @@ from visualization_msgs.msg import Marker
 
 from g2p_common.timeutil import stamp_to_ns
 from g2p_learner.bag_reader import Bag, BagError, decode
-from g2p_learner.markers import NS_DESIRED
+from g2p_learner.markers import NS_DESIRED, tension_rgba
 
 MARKERS_TOPIC = "/quad/markers"
 _PT_PER_M = 600.0  # line widths and sphere sizes: marker scale (m) to points at the figure's size
@@ -183,9 +183,8 @@ def render(snap: Snapshot, out: Path, title: str | None = None) -> Path:
     ax2.grid(alpha=0.3)
     legend = [Line2D([], [], color=(0.85, 0.55, 0.2), lw=4, label="fore legs"),
               Line2D([], [], color=(0.2, 0.55, 0.85), lw=4, label="hind legs"),
-              Line2D([], [], color=(0.2, 0.4, 1.0), lw=1.5, label="tendon, slack"),
-              Line2D([], [], color=(1.0, 0.85, 0.1), lw=1.5, label="tendon, half max tension"),
-              Line2D([], [], color=(0.9, 0.1, 0.1), lw=1.5, label="tendon, max tension"),
+              *(Line2D([], [], color=tension_rgba(u, 1.0), lw=1.5, label=f"tendon at {label}")
+                for u, label in ((0.0, "0 N"), (0.5, "max_tension_n / 2"), (1.0, "max_tension_n"))),
               Line2D([], [], color=(0.1, 0.7, 0.25), lw=1.5, label="desired foot path (last cycle)"),
               Line2D([], [], color=(0.5, 0.5, 0.5), lw=1.5, alpha=0.7, label="measured foot trail (last cycle)")]
     fig.legend(handles=legend, loc="lower center", ncol=4, fontsize=7, frameon=False, bbox_to_anchor=(0.5, 0.0))
