@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from g2p_learner.dataset import Segment
-from g2p_learner.delay import MIN_PEAK_RATIO, delayed_gains, estimate_delay
+from g2p_learner.delay import MIN_PEAK_RATIO, MIN_RELIABLE_TICKS, delayed_gains, estimate_delay
 from g2p_learner.pipeline import InProcessRig
 from g2p_learner.session import LearnerConfig, LearnerSession
 from quad_sim_driver.plant import PlantConfig
@@ -151,3 +151,24 @@ def test_a_record_too_short_to_measure_keeps_the_delay_in_use():
     assert any("command delay not estimated" in m and "too short" in m for m in lines)
     with pytest.raises(ValueError, match="delay_ticks"):
         dataclasses.replace(QUICK, delay_ticks=-2).validate()
+
+
+def test_a_short_babbling_run_on_the_default_plant_does_not_change_the_gains():
+    lines = []
+    rig = InProcessRig(QUICK, PlantConfig(seed=2), rest_s=0.2, log=lines.append)
+    rig.babble(10.0, seed=2)
+    s = rig.session
+    assert s.delay is not None and s.delay.record_ticks < MIN_RELIABLE_TICKS and not s.delay.reliable
+    assert 0.0 <= s.delay.confidence <= 1.0
+    assert s.delay_ticks == 0 and s.feedback_config() == QUICK.feedback_config()
+    assert any("too short a record to rely on" in m and "keeping 0 tick(s)" in m and "confidence" in m
+               for m in lines), lines
+    s.delay_ticks = 2  # as a longer, earlier run measured it: a short one keeps it
+    s.learn_babble(rig.session.dataset.segments[0])
+    assert s.delay_ticks == 2
+
+
+def test_the_confidence_is_the_share_of_joints_that_agree():
+    q, a = _synthetic_babble(2)
+    est = estimate_delay(q, a)
+    assert est.confidence == 1.0 and est.record_ticks == len(q) and est.reliable

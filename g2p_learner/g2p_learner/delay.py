@@ -16,7 +16,13 @@ that tap is lag 0; each further tick of delay moves it one lag later. The 8 join
 each normalised to its largest tap, are averaged and their peak read off.
 
 The estimate is in whole control ticks beyond the reference (the plant the defaults were tuned
-on); :func:`delayed_gains` says how the feedback slows with it.
+on); :func:`delayed_gains` says how the feedback slows with it. It comes with a confidence: the
+share of the 8 joints whose own response peaks within a tick of the mean's peak. The learner
+takes an estimate only if it is :attr:`DelayEstimate.reliable`: clear, from a record of at
+least ``MIN_RELIABLE_TICKS`` ticks, and with a confidence of at least ``MIN_CONFIDENCE``;
+otherwise it keeps the delay it had (the default, 0, before any) and says so. A 10 s babbling
+run over the graph once read 5 ticks on the default plant (whose delay is the reference's) and
+cut kp from 400 to 114; 60 s runs read the default plant as 0 and a 23 ms delay as 2 ticks.
 """
 from __future__ import annotations
 
@@ -29,6 +35,8 @@ from g2p_learner.dataset import split_at_gaps
 
 DEFAULT_TAPS = 12  # lags fitted (ticks); longer delays than taps - 1 read as unclear
 MIN_PEAK_RATIO = 1.5  # the peak tap over the median tap below which the record says nothing clear
+MIN_RELIABLE_TICKS = 2500  # a shorter record's estimate is not used (25 s of babbling at 100 Hz)
+MIN_CONFIDENCE = 0.5  # share of joints that must agree with the peak for the estimate to be used
 
 
 @dataclass(frozen=True)
@@ -40,19 +48,35 @@ class DelayEstimate:
         profile: mean normalised impulse-response magnitude per lag (length = taps).
         peak_ratio: the profile's peak over its median (how clear the estimate is).
         clear: whether the peak stood out enough (``peak_ratio >= MIN_PEAK_RATIO``).
+        confidence: share (0..1) of the joints whose own response peaks within one tick of
+            the profile's peak.
+        record_ticks: ticks of the record the estimate came from.
     """
 
     ticks: int
     profile: np.ndarray
     peak_ratio: float
     clear: bool
+    confidence: float = 0.0
+    record_ticks: int = 0
+
+    @property
+    def reliable(self) -> bool:
+        """Clear, from a long enough record, and agreed on by enough joints: the learner uses it."""
+        return self.clear and self.record_ticks >= MIN_RELIABLE_TICKS and self.confidence >= MIN_CONFIDENCE
 
     def describe(self) -> str:
         shape = " ".join(f"{p:.2f}" for p in self.profile[:6])
         if not self.clear:
-            return f"no clear command delay in the babbling record (peak ratio {self.peak_ratio:.2f}; taps {shape} ...)"
-        return (f"command delay {self.ticks} tick(s) beyond the reference (peak ratio {self.peak_ratio:.2f}; "
-                f"taps {shape} ...)")
+            return (f"no clear command delay in the babbling record (peak ratio {self.peak_ratio:.2f}, confidence "
+                    f"{self.confidence:.2f}; taps {shape} ...)")
+        said = (f"command delay {self.ticks} tick(s) beyond the reference (peak ratio {self.peak_ratio:.2f}, "
+                f"confidence {self.confidence:.2f}; taps {shape} ...)")
+        if self.record_ticks < MIN_RELIABLE_TICKS:
+            return f"{said}, from {self.record_ticks} ticks: too short a record to rely on (needs {MIN_RELIABLE_TICKS})"
+        if self.confidence < MIN_CONFIDENCE:
+            return f"{said}: too few joints agree to rely on it (needs confidence {MIN_CONFIDENCE:.2f})"
+        return said
 
 
 def estimate_delay(position: np.ndarray, activation: np.ndarray, taps: int = DEFAULT_TAPS,
@@ -116,12 +140,13 @@ def estimate_delay(position: np.ndarray, activation: np.ndarray, taps: int = DEF
             if h.max() > 0:
                 responses.append(h / h.max())
     if not responses:
-        return DelayEstimate(0, np.zeros(taps), 0.0, False)
+        return DelayEstimate(0, np.zeros(taps), 0.0, False, 0.0, q.shape[0])
     profile = np.mean(responses, axis=0)
     peak = int(np.argmax(profile))
     ratio = float(profile[peak] / max(float(np.median(profile)), 1e-12))
     clear = ratio >= MIN_PEAK_RATIO and peak < taps - 1
-    return DelayEstimate(peak if clear else 0, profile, ratio, clear)
+    agree = float(np.mean([abs(int(np.argmax(h)) - peak) <= 1 for h in responses])) * len(responses) / N_JOINTS
+    return DelayEstimate(peak if clear else 0, profile, ratio, clear, agree, q.shape[0])
 
 
 def delayed_gains(kp: float, kv: float, ki: float, lag_ticks: int, delay_ticks: int) -> tuple[float, float, float]:
@@ -145,4 +170,5 @@ def delayed_gains(kp: float, kv: float, ki: float, lag_ticks: int, delay_ticks: 
     return kp * r, kv * r, ki * r
 
 
-__all__ = ["DEFAULT_TAPS", "MIN_PEAK_RATIO", "DelayEstimate", "delayed_gains", "estimate_delay"]
+__all__ = ["DEFAULT_TAPS", "MIN_CONFIDENCE", "MIN_PEAK_RATIO", "MIN_RELIABLE_TICKS",
+           "DelayEstimate", "delayed_gains", "estimate_delay"]

@@ -704,7 +704,8 @@ class LearnerSession:
 
     def _measure_delay(self, seg: Segment) -> None:
         """With ``delay_ticks`` -1, estimate the command delay from a babbling record (the
-        feedback gains of the next trials follow it)."""
+        feedback gains of the next trials follow it). An estimate that is not reliable (too short
+        a record, no clear peak, too few joints agreeing; g2p_learner.delay) keeps the delay in use."""
         if self.config.delay_ticks >= 0:
             return
         try:
@@ -713,7 +714,7 @@ class LearnerSession:
             self.log(f"babbling: command delay not estimated ({exc}); keeping {self.delay_ticks} tick(s)")
             return
         self.delay = est
-        if not est.clear:
+        if not est.reliable:
             self.log(f"babbling: {est.describe()}; keeping {self.delay_ticks} tick(s)")
             return
         self.delay_ticks = est.ticks
