@@ -104,7 +104,7 @@ def test_a_killed_caller_stops_its_job_which_keeps_what_it_learned(procs, tmp_pa
     os.killpg(caller.pid, signal.SIGKILL)
     caller.wait(10)
     killed = time.monotonic()
-    line = wait_for(lambda: re.search(r"babble: stopped: .*", procs.output(learner)), 120,
+    line = wait_for(lambda: re.search(r"babble: stopped after .*", procs.output(learner)), 120,
                     "the learner to stop the dead caller's job")
     stopped = line.group(0)
     assert time.monotonic() - killed < 60
@@ -136,7 +136,8 @@ def test_sigint_and_sigterm_while_a_job_runs_stop_the_learner_cleanly(procs, tmp
         os.killpg(learner.pid, signal.SIGINT)
         assert learner.wait(30) == 0
         _assert_clean(procs, learner)
-        assert "babble: stopped: " in procs.output(learner) or "babble: stopped: " in str(out)
+        assert re.search(r"babble: stopped after [0-9.]+ s of 300 s of babbling: the node is shutting down; "
+                         r"the run was dropped", procs.output(learner))
 
         # Again with SIGTERM, in a refinement trial.
         learner = start_learner(procs, tmp_path, seed=10, name="learner_2")

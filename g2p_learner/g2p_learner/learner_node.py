@@ -328,9 +328,15 @@ class LearnerNode(Node):
         """Stop ``job`` if every client of its service that was there when it came has left
         the graph (its caller exited, or was killed and DDS has dropped it)."""
         service, callers = self._watched.get(id(job), ("", {}))
-        if not callers or not self.context.ok():
+        if not service or not self.context.ok():
             return
-        if not callers.keys() & self._callers(service).keys():
+        now = self._callers(service)
+        if not callers:
+            # The request came before the graph listed its client (discovery lags under load):
+            # watch the clients listed now.
+            self._watched[id(job)] = (service, now)
+            return
+        if not callers.keys() & now.keys():
             names = ", ".join(sorted(set(callers.values())))
             job.request_stop(f"the caller left the graph (node {names})")
 
@@ -389,7 +395,11 @@ class LearnerNode(Node):
             out = self.session.finish_babble(phase, self._train_threads())
             self._checkpoint()
         except RequestError as exc:
-            res.message = f"stopped: {job.stop_reason}; {exc}" if job.stopping else str(exc)
+            if job.stopping:
+                res.message = (f"stopped after {job.robot_s_before:.1f} s of {duration_s:g} s of babbling: "
+                               f"{job.stop_reason}; {exc}")
+            else:
+                res.verdict, res.message = "failed", str(exc)
             return res
         finally:
             self._resume_sim()
@@ -483,7 +493,7 @@ class LearnerNode(Node):
         return self._answer_babble(response, out)
 
     def _answer_babble(self, response: Babble.Response, out: _Outcome) -> Babble.Response:
-        self._say(f"babble: {out.verdict}: {out.message}")
+        self._say(out.log_line("babble"))
         response.success, response.message = out.success, out.message
         response.samples, response.train_loss = out.samples, out.train_loss
         return response
@@ -505,7 +515,7 @@ class LearnerNode(Node):
         return self._answer_refine(response, out)
 
     def _answer_refine(self, response: Refine.Response, out: _Outcome) -> Refine.Response:
-        self._say(f"refine: {out.verdict}: {out.message}")
+        self._say(out.log_line("refine"))
         response.success, response.message = out.success, out.message
         response.rmse_mean, response.results = out.rmse_mean, out.results
         return response
@@ -547,7 +557,7 @@ class LearnerNode(Node):
         try:
             job.on_progress = lambda: self._feedback(goal_handle, _babbling_feedback(job, self._last_tick_s))
             out = self._babble(job, job.robot_s_total, int(goal_handle.request.seed))
-            self._say(f"babble ({job.source}): {out.verdict}: {out.message}")
+            self._say(out.log_line(f"babble ({job.source})"))
             result.success, result.message = out.success, out.message
             result.samples, result.train_loss, result.trained = out.samples, out.train_loss, out.trained
             job.stage = "done"
@@ -564,7 +574,7 @@ class LearnerNode(Node):
         try:
             job.on_progress = lambda: self._feedback(goal_handle, _refinement_feedback(job, self._last_tick_s))
             out = self._refine(job, job.trials, job.robot_s_total / job.trials)
-            self._say(f"refine ({job.source}): {out.verdict}: {out.message}")
+            self._say(out.log_line(f"refine ({job.source})"))
             result.success, result.message = out.success, out.message
             result.rmse_mean, result.results = out.rmse_mean, out.results
             result.trials_completed = job.trials_completed
@@ -629,7 +639,8 @@ class LearnerNode(Node):
 @dataclass
 class _Outcome:
     """What a babble or refine job gives back; ``verdict`` (for the log) is ok, refused (it never
-    started) or stopped (it started and ended early)."""
+    started), stopped (it started and was stopped early; the message then starts with
+    "stopped after") or failed (it ran but could not learn from what it recorded)."""
 
     success: bool = False
     message: str = ""
@@ -639,6 +650,10 @@ class _Outcome:
     trained: bool = False
     rmse_mean: list[float] = field(default_factory=list)
     results: list[TrialResult] = field(default_factory=list)
+
+    def log_line(self, what: str) -> str:
+        """``babble: ok: ...``, ``refine: refused: ...``, ``refine: stopped after 2 of 5 trials: ...``."""
+        return f"{what}: {self.message}" if self.verdict == "stopped" else f"{what}: {self.verdict}: {self.message}"
 
 
 def _babbling_feedback(job: Job, now_s: float | None) -> Babbling.Feedback:
