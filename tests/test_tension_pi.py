@@ -312,6 +312,9 @@ def test_stale_stamps_are_refused_and_no_sign_of_life():
     np.testing.assert_array_equal(c.command(5.29), np.zeros(N_TENDONS))
     # A zero stamp is unstamped, not stale.
     assert c.set_activation(np.full(N_TENDONS, 0.3), 5.3, stamp_s=0.0)
+    # Sim-time stamps read on wall time: refused, with a hint.
+    assert not c.set_activation(np.full(N_TENDONS, 0.3), 1.8e9, stamp_s=12.0)
+    assert "use_sim_time" in c.counters.last_error
 
 
 def _integral_after(stamps: list[float], times: list[float]) -> tuple[np.ndarray, int]:

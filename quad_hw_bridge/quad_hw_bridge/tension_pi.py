@@ -60,6 +60,9 @@ SPOOL_RADIUS_M = 0.005
 DRIVE_N_PER_V = AMPLIFIER_A_PER_V * MOTOR_NM_PER_A / SPOOL_RADIUS_M
 """Static tension per amplifier volt of a stalled motor on a taut tendon: 1.04 N/V."""
 
+_CLOCK_MISMATCH_S = 86400.0
+"""An activation older than this was stamped on another clock (sim time read on wall time)."""
+
 
 @dataclass(frozen=True)
 class TensionPIConfig:
@@ -302,8 +305,12 @@ class TensionController:
             c.activations_rejected += 1
             c.activations_stale += 1
             c.refused_since_good += 1
-            c.last_error = (f"activation stamped {stamp_s:.3f} s is {now_s - stamp_s:.3f} s old "
+            age_s = now_s - stamp_s
+            c.last_error = (f"activation stamped {stamp_s:.3f} s is {age_s:.3f} s old "
                             f"(more than watchdog_timeout {self.watchdog_timeout_s:g} s)")
+            if age_s > _CLOCK_MISMATCH_S:
+                c.last_error += ("; is this node on its commander's clock (use_sim_time:=true in "
+                                 "simulation)?")
             return False
         try:
             a = finite_array(activation, self.n, "activation")
