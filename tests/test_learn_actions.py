@@ -1,0 +1,127 @@
+"""The learner's actions /g2p/babbling and /g2p/refinement over the real graph: the same learning
+as the services under one seed, feedback, a cancel that loses nothing, bad goals rejected."""
+from __future__ import annotations
+
+import json
+import math
+import threading
+
+import pytest
+from action_msgs.msg import GoalStatus
+from conftest import wait_for
+from learn_graph import ActionProbe, data_set_size, start_graph, wait_ready
+from rosnode import TestNode
+from std_srvs.srv import SetBool
+
+from g2p_msgs.action import Babbling, Refinement
+from g2p_msgs.srv import Babble, Refine
+
+pytestmark = pytest.mark.ros
+
+
+def _graph_starting_paused(procs, tmp_path, name: str):
+    """A graph whose driver waits, paused, for the test: the first tick after it is resumed is
+    the job's first, so two graphs of one seed run the same ticks."""
+    learner = start_graph(procs, tmp_path, seed=11, driver_args=("-p", "start_paused:=true"), ck=name)
+    wait_ready(procs, learner)
+    return learner
+
+
+def _resume(tn: TestNode) -> None:
+    r = tn.call(SetBool, "/quad/pause", SetBool.Request(data=False), timeout_s=60)
+    assert r.success, r.message
+
+
+def test_the_actions_learn_as_the_services_under_one_seed(procs, tmp_path):
+    babble_goal, trials = dict(duration=3.0, seed=11), dict(trials=1, trial_duration=2.0)
+    _graph_starting_paused(procs, tmp_path, "ck_action")
+    with TestNode("action_caller") as tn:
+        babbling = ActionProbe(tn, Babbling, "/g2p/babbling")
+        refinement = ActionProbe(tn, Refinement, "/g2p/refinement")
+        handle = babbling.send(Babbling.Goal(**babble_goal))
+        assert handle.accepted
+        _resume(tn)
+        status, by_action = babbling.result(handle)
+        assert status == GoalStatus.STATUS_SUCCEEDED and by_action.success, by_action.message
+        handle = refinement.send(Refinement.Goal(**trials))
+        assert handle.accepted
+        status, refined_by_action = refinement.result(handle)
+        assert status == GoalStatus.STATUS_SUCCEEDED, refined_by_action.message
+    procs.stop_all()
+
+    learner = _graph_starting_paused(procs, tmp_path, "ck_service")
+    with TestNode("service_caller") as tn:
+        out: dict = {}
+        t = threading.Thread(target=lambda: out.update(
+            r=tn.call(Babble, "/g2p/babble", Babble.Request(**babble_goal), timeout_s=300)))
+        t.start()
+        wait_for(lambda: "babbling for 3 s" in procs.output(learner), 60, "the babbling run to be armed")
+        _resume(tn)
+        t.join(300)
+        by_service = out["r"]
+        assert by_service.success, by_service.message
+        refined_by_service = tn.call(Refine, "/g2p/refine", Refine.Request(**trials), timeout_s=300)
+        assert refined_by_service.success, refined_by_service.message
+
+    # The same ticks, the same data, the same maps.
+    assert (by_action.samples, by_action.train_loss) == (by_service.samples, by_service.train_loss)
+    assert by_action.trained
+    assert by_action.message.rsplit(" in ", 1)[0] == by_service.message.rsplit(" in ", 1)[0]  # but the training time
+    assert list(refined_by_action.rmse_mean) == list(refined_by_service.rmse_mean)
+    assert refined_by_action.trials_completed == 1
+    assert [r.dataset_size for r in refined_by_action.results] == [r.dataset_size for r in refined_by_service.results]
+
+
+def test_a_cancel_keeps_what_was_learned_and_bad_goals_are_rejected(procs, tmp_path):
+    learner = start_graph(procs, tmp_path, seed=12)
+    wait_ready(procs, learner)
+    with TestNode("action_caller") as tn:
+        babbling = ActionProbe(tn, Babbling, "/g2p/babbling")
+        refinement = ActionProbe(tn, Refinement, "/g2p/refinement")
+        for bad in (0.0, -1.0, math.nan, 1e7):
+            assert not babbling.send(Babbling.Goal(duration=bad, seed=1)).accepted, bad
+        assert not refinement.send(Refinement.Goal(trials=1, trial_duration=2.0)).accepted  # no maps yet
+
+        # A cancelled babbling run is trained on what it recorded.
+        handle = babbling.send(Babbling.Goal(duration=300.0, seed=12))
+        assert handle.accepted
+        wait_for(lambda: any(f.robot_s_done >= 2.0 for f in babbling.feedback), 120, "2 s of babbling")
+        assert babbling.cancel(handle).goals_canceling
+        status, babbled = babbling.result(handle)
+        assert status == GoalStatus.STATUS_CANCELED
+        assert not babbled.success and babbled.trained and babbled.samples > 150, babbled.message
+        assert babbled.message.startswith("stopped after "), babbled.message
+        assert "cancelled; trained on what was recorded" in babbled.message
+        assert data_set_size(babbled.message) == babbled.samples
+        fb = babbling.feedback
+        assert fb[0].phase == "babbling" and fb[-1].phase == "done" and "training" in {f.phase for f in fb}
+        assert all(f.robot_s_done + f.robot_s_left == pytest.approx(300.0) for f in fb if f.phase == "babbling")
+        assert any(f.wall_s_left > 0 for f in fb)
+
+        for trials, duration in ((0, 2.0), (100000, 2.0), (1, -1.0), (1, math.nan), (1, 1e7)):
+            assert not refinement.send(Refinement.Goal(trials=trials, trial_duration=duration)).accepted
+
+        # A cancelled refinement keeps its completed trials; the next one numbers on from them.
+        handle = refinement.send(Refinement.Goal(trials=3, trial_duration=2.0))
+        assert handle.accepted
+        wait_for(lambda: any(f.trial == 2 and f.phase == "trial" for f in refinement.feedback), 180, "trial 2")
+        assert refinement.cancel(handle).goals_canceling
+        status, refined = refinement.result(handle)
+        assert status == GoalStatus.STATUS_CANCELED and not refined.success
+        assert refined.trials_completed == 1 and [r.trial for r in refined.results] == [1], refined.message
+        assert refined.message.startswith("stopped after 1 of 3 trials: cancelled")
+        assert refined.results[0].dataset_size > babbled.samples
+        fb = refinement.feedback
+        assert math.isnan(fb[0].last_rmse_mean) and fb[0].trials == 3
+        assert next(f.last_rmse_mean for f in fb if f.trial == 2) == refined.rmse_mean[0]
+
+        handle = refinement.send(Refinement.Goal(trials=1, trial_duration=2.0))
+        status, more = refinement.result(handle)
+        assert status == GoalStatus.STATUS_SUCCEEDED and more.success, more.message
+        assert [r.trial for r in more.results] == [2] and more.results[0].dataset_size > refined.results[0].dataset_size
+    progress = json.loads((tmp_path / "ck" / "progress.json").read_text())
+    assert progress["trials_done"] == 2 and progress["babbles_done"] == 1
+    log = procs.output(learner)
+    assert "/g2p/babbling goal rejected: babble duration must be > 0 s" in log
+    assert "/g2p/refinement goal rejected: no inverse maps yet" in log
+    assert "/g2p/refinement goal rejected: trials must be >= 1" in log
