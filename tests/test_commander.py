@@ -158,13 +158,23 @@ GRAPH = {
 }
 
 
+# Small maps and short trainings: this test is about driving the graph, not how well the maps learn.
+_LIGHT = {"maps": {"ensemble": 1, "hidden": 16},
+          "training": {"epochs_babble": 5, "min_steps_babble": 200, "epochs_refine": 2, "min_steps_refine": 50,
+                       "max_steps_refine": 100}}
+# Given flat and grouped (GROUP.NAME), as the learner may name them; the learner ignores the others.
+LIGHT_MAPS = tuple(arg for group, values in _LIGHT.items() for name, value in values.items()
+                   for prefix in ("", f"{group}.") for arg in ("-p", f"{prefix}{name}:={value}"))
+
+
 @pytest.mark.slow
 def test_quickstart_example_then_ros2_action_feedback_plant_task_and_reset_on_the_real_graph(procs, tmp_path):
     for name, cmd in GRAPH.items():
         procs.start(cmd, name=name)
     learner = procs.start([PY, "-m", "g2p_learner.learner_node", "--ros-args", "--params-file",
-                 str(REPO / "config" / "learner.yaml"), "-p", "use_sim_time:=true", "-p", "seed:=2",
-                 "-p", "trial_duration:=2.0", "-p", f"checkpoint_dir:={tmp_path / 'ck'}"], name="learner")
+                           str(REPO / "config" / "learner.yaml"), "-p", "use_sim_time:=true", "-p", "seed:=2",
+                           *LIGHT_MAPS, "-p", "trial_duration:=2.0", "-p", f"checkpoint_dir:={tmp_path / 'ck'}"],
+                          name="learner")
     # Short in robot time; the wall time is mostly training, which a loaded machine stretches.
     example = subprocess.run([PY, str(REPO / "examples" / "quickstart.py"), "--babble-s", "10", "--trials", "2",
                               "--trial-s", "2", "--seed", "2"], capture_output=True, text=True, timeout=1500)
@@ -177,6 +187,7 @@ def test_quickstart_example_then_ros2_action_feedback_plant_task_and_reset_on_th
     assert "RMSE in degrees" in lines[head + 4] and lines[-1].startswith("data set ")
     log = procs.output(learner)
     assert "action /g2p/babbling" in log and "action /g2p/refinement" in log, "not driven over the actions"
+    assert "learner ready: 1 x 16 hidden" in log, "the light maps were not taken"
 
     # The fallback ros2 against the real learner: per-trial feedback, then the result.
     res = ros2("action", "send_goal", "/g2p/refinement", "g2p_msgs/action/Refinement", "{trials: 2}", "--feedback",
