@@ -175,6 +175,7 @@ def test_experiment_and_adaptation_scripts_side_by_side(tmp_path):
     stdout = exp_stdout.read_text()
     assert "Trial 1 runs the maps trained on babbling alone" in stdout
     assert "[g2p] refine trial 2/2" in stdout and "x wall" in stdout
+    assert " s robot, ~" in stdout and " wall" in stdout.split("| left ", 1)[1]  # time left and its estimate
 
     # The adaptation: the plant change recorded, split into phases, judged.
     rows = _check_results(ad_out, 5)
