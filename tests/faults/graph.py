@@ -28,13 +28,10 @@ PY = sys.executable
 WATCHDOG_S = 0.1  # sim_driver's and tension_controller's, sim time
 TICK_NS = 10_000_000
 STALL_S = 5.0  # learner: wall s without a tick before a running job gives up
-_FAST = {"maps": {"ensemble": 1, "hidden": 16},
-         "training": {"epochs_babble": 3, "min_steps_babble": 150, "epochs_refine": 1, "min_steps_refine": 20,
-                      "max_steps_refine": 40}}
-# Each setting in both spellings, flat and grouped (maps.hidden): a name the learner does not
-# declare is ignored, so this works with either layout of its parameters.
-FAST_LEARNING = (*(f"{k}:={v}" for g in _FAST.values() for k, v in g.items()),
-                 *(f"{g}.{k}:={v}" for g, kv in _FAST.items() for k, v in kv.items()), f"stall_timeout:={STALL_S}")
+FAST_LEARNING = ("maps.ensemble:=1", "maps.hidden:=16", "training.epochs_babble:=3", "training.min_steps_babble:=150",
+                 "training.epochs_refine:=1", "training.min_steps_refine:=20", "training.max_steps_refine:=40",
+                 f"stall_timeout:={STALL_S}")
+"""Small, fast trainings: the faults, not the learning, are under test."""
 PROBE_FRAME = "fault_probe"
 """frame_id of the garbage the probe itself publishes on the graph's topics (the probe skips it)."""
 

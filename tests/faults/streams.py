@@ -77,7 +77,7 @@ BAD_PARAMETERS: dict[str, list[tuple[str, Any]]] = {
     "/sim_driver": [("mass_scale", -1.0), ("mass_scale", math.nan), ("motor_strength", [1.0] * 11),
                     ("command_delay", -1.0), ("watchdog_timeout", 0.0)],
     "/hw_bridge": [("max_voltage", math.nan), ("slew_rate", -1.0), ("silence_timeout", 0.0)],
-    "/learner": [("trial_duration", -1.0), ("trial_duration", math.nan), ("babble_high", 2.0),
+    "/learner": [("trial_duration", -1.0), ("trial_duration", math.nan), ("babbling.high", 2.0),
                  ("seed", "seven")],
 }
 """Run-time parameter values every node must refuse, with a reason."""
@@ -91,4 +91,6 @@ def refuse_bad_parameters(tn, node: str, check: Callable[[str, bool, str], bool]
         except TimeoutError as exc:
             check(f"{name}={value!r}", False, f"no answer: {exc}")
             continue
-        check(f"{name}={value!r}", not ok and bool(reason), f"successful={ok}, reason={reason!r}")
+        # Refused for its value, not because the node has no such parameter.
+        refused = not ok and bool(reason) and "undeclared" not in reason.lower()
+        check(f"{name}={value!r}", refused, f"successful={ok}, reason={reason!r}")
