@@ -8,7 +8,7 @@ adaptation:
   # Weakened motors alone hardly change what the maps must learn: the tension controller still
   # reaches every tension the task asks for (the task needs at most ~20 % of a tendon's
   # capacity) and only its transients change (0.73 -> 0.72 deg right after such a change,
-  # README_learner.md). Heavier legs and more friction change the torques the activations
+  # docs/results.md, "Learning"). Heavier legs and more friction change the torques the activations
   # must make.
   change:
     motor_strength: [0.6, 1.0, 0.75, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]

@@ -4,7 +4,7 @@ The learner knows nothing of its plant, but the delay between the activation it 
 acceleration it sees matters to the position-error feedback of the trials: it turns unstable when
 the loop delay grows and its gains do not shrink (a 20 ms command delay took the default gains
 from 0.5 deg to 17-18 deg in the 15th trial). The training pairs keep their ``lag_ticks``: moving
-it with the delay was measured and is worse (g2p_learner/README_learner.md).
+it with the delay was measured and is worse (docs/results.md, "Learning").
 
 Babbling holds random activations for random durations, so every switch is a step input.
 Per joint, a least-squares fit of the measured acceleration (second differences of the
