@@ -4,6 +4,8 @@ name: smoke
 seeds: [1, 2]
 curriculum: {babble_s: 10, trials: 1, trial_s: 4}
 task: {kind: trot}
+# A shorter first training than the learner's 3000 steps keeps the smoke quick.
+learner: {min_steps_babble: 1000}
 axes:
   plant.mass_scale: [1.0, 1.3]
 report:

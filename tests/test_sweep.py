@@ -22,7 +22,7 @@ from g2p_learner.sweep_spec import SpecError, cells, load_spec, parse_spec
 
 SMOKE = REPO / "config" / "sweep_smoke.yaml"
 SWEEP = [sys.executable, "-m", "g2p_learner.sweep"]
-SWEEP_TIMEOUT_S = 300.0
+SWEEP_TIMEOUT_S = 1200.0  # generous: a loaded 2-core machine runs a cell several times slower
 
 pytestmark = pytest.mark.slow
 
@@ -92,10 +92,10 @@ def test_smoke_report(smoke):
     assert "| plant.mass_scale |" in table and "trial 1 <= 45 deg" in table
     assert "\n| 1 | 2 | 0 |" in table and "\n| 1.3 | 2 | 0 |" in table
     assert table.strip() in result.stdout
-    by_seed = _run(["--report", out, "--by", "seed", "--threshold-deg", "0.001"], timeout_s=120)
+    by_seed = _run(["--report", out, "--by", "seed", "--threshold-deg", "0.001"], timeout_s=600)
     assert by_seed.returncode == 0, by_seed.stderr
     assert "\n| 1 | 2 | 0 |" in by_seed.stdout and "| 0% |" in by_seed.stdout
-    bad = _run(["--report", out, "--by", "plant.damping_scale"], timeout_s=120)
+    bad = _run(["--report", out, "--by", "plant.damping_scale"], timeout_s=600)
     assert bad.returncode == 1 and "not an axis" in bad.stderr
 
 
@@ -127,7 +127,8 @@ def test_resume_after_kill_with_failing_new_cells(procs, tmp_path):
     out = tmp_path / "out"
     first = procs.start([*SWEEP, str(SMOKE), "--out", str(out), "--workers", "1", "--quiet", "--no-report"],
                         name="sweep-killed", cwd=REPO)
-    wait_for(lambda: len(read_rows(out / "results.csv")) >= 1 or first.poll() is not None, 180, "the first row")
+    wait_for(lambda: len(read_rows(out / "results.csv")) >= 1 or first.poll() is not None, SWEEP_TIMEOUT_S,
+             "the first row")
     os.kill(first.pid, signal.SIGKILL)
     first.wait(10)
     (done,) = read_rows(out / "results.csv")
@@ -178,16 +179,16 @@ def test_dead_worker_retried_once_then_cell_failed(procs, tmp_path):
     killed: set[int] = set()
 
     def kill_next_worker() -> None:
-        (pid,) = wait_for(lambda: _cell_workers(sweep.pid) - killed or sweep.poll() is not None, 120,
-                          "a worker running a cell")
+        (pid,) = wait_for(lambda: _cell_workers(sweep.pid) - killed or sweep.poll() is not None,
+                          SWEEP_TIMEOUT_S, "a worker running a cell")
         killed.add(pid)
         os.kill(pid, signal.SIGKILL)
 
     kill_next_worker()  # seed 1's first try: Ray retries it on another worker, which finishes it
-    wait_for(lambda: read_rows(out / "results.csv") or sweep.poll() is not None, 180, "seed 1's row")
+    wait_for(lambda: read_rows(out / "results.csv") or sweep.poll() is not None, SWEEP_TIMEOUT_S, "seed 1's row")
     kill_next_worker()  # seed 2, first try
     kill_next_worker()  # and its retry: the cell is recorded as failed
-    assert sweep.wait(120) == 0, procs.output(sweep)
+    assert sweep.wait(SWEEP_TIMEOUT_S) == 0, procs.output(sweep)
     rows = {r["settings"]["seed"]: r for r in read_rows(out / "results.csv")}
     assert rows[1]["status"] == "ok" and rows[1]["rmse_deg"]
     assert rows[2]["status"] == "failed" and "after one retry" in rows[2]["error"], rows[2]["error"]
@@ -225,7 +226,7 @@ def test_bad_spec_refused_naming_the_field(changes, field):
 
 def test_bad_spec_refused_before_anything_runs(tmp_path):
     bad = _spec_file(tmp_path, "bad.yaml", {"axes": {"plant.mass_scale": [1.0], "learner.ensembel": [3, 5]}})
-    result = _run([bad, "--out", tmp_path / "out", "--workers", "2"], timeout_s=120)
+    result = _run([bad, "--out", tmp_path / "out", "--workers", "2"], timeout_s=600)
     assert result.returncode == 1
     assert "axes.learner.ensembel" in result.stderr
     assert not (tmp_path / "out").exists()
