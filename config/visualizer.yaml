@@ -9,7 +9,7 @@ visualizer:
     trail_s: 0.0               # s the foot paths reach back; 0 = the task's period (/trajectory/cycle)
     path_every: 15             # the foot paths go in every 15th message (2 per s of robot time)
     path_points: 90            # at most this many points per foot path
-    max_tension_n: 10.0        # N drawn red (the tension controller's max_tension_n); 0 N is blue
+    max_tension_n: 4.0         # N drawn red (trot trials: median 1.2 N, 99% below 2.6 N); 0 N is blue
     hip_positions_m: [0.09, 0.075, 0.35, 0.09, -0.075, 0.35, -0.09, 0.075, 0.35, -0.09, -0.075, 0.35]  # x, y, z per leg: fl, fr, hl, hr
     thigh_length_m: 0.1        # hip to knee
     shank_length_m: 0.11       # knee to foot

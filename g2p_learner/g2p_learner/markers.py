@@ -108,7 +108,7 @@ class SceneSettings:
     path_every: int = 15
     path_capacity: int = 512
     path_points: int = 90
-    max_tension_n: float = 10.0
+    max_tension_n: float = 4.0  # the tasks' tensions lie below 3 N (activation 1 is 10 N)
     segment_width_m: float = 0.012
     tendon_width_m: float = 0.003
     path_width_m: float = 0.003
