@@ -19,10 +19,13 @@ from g2p_msgs.srv import Babble, Refine
 pytestmark = pytest.mark.ros
 
 
-def _graph_starting_paused(procs, tmp_path, name: str):
-    """A graph whose driver waits, paused, for the test: the first tick after it is resumed is
-    the job's first, so two graphs of one seed run the same ticks."""
-    learner = start_graph(procs, tmp_path, seed=11, driver_args=("-p", "start_paused:=true"), ck=name)
+def _graph_starting_paused(procs, tmp_path, ck: str, learner_args=()):
+    """A fresh graph whose driver waits, paused, for the test: the first tick after it is resumed
+    is the job's first, so that two graphs of one seed run the same ticks (between two calls the
+    graph ticks idle for as long as the caller takes, which picks other sensor-noise draws)."""
+    procs.stop_all()
+    learner = start_graph(procs, tmp_path, seed=11, driver_args=("-p", "start_paused:=true"), ck=ck,
+                          learner_args=learner_args)
     wait_ready(procs, learner)
     return learner
 
@@ -32,44 +35,53 @@ def _resume(tn: TestNode) -> None:
     assert r.success, r.message
 
 
+def _by_action(probe: ActionProbe, tn: TestNode, goal):
+    handle = probe.send(goal)
+    assert handle.accepted
+    _resume(tn)
+    status, result = probe.result(handle)
+    assert status == GoalStatus.STATUS_SUCCEEDED and result.success, result.message
+    return result
+
+
+def _by_service(procs, learner, tn: TestNode, srv_type, name: str, request, armed: str):
+    out: dict = {}
+    t = threading.Thread(target=lambda: out.update(r=tn.call(srv_type, name, request, timeout_s=300)))
+    t.start()
+    wait_for(lambda: armed in procs.output(learner), 60, f"the learner to log {armed!r}")
+    _resume(tn)
+    t.join(300)
+    assert out["r"].success, out["r"].message
+    return out["r"]
+
+
+@pytest.mark.slow
 def test_the_actions_learn_as_the_services_under_one_seed(procs, tmp_path):
-    babble_goal, trials = dict(duration=3.0, seed=11), dict(trials=1, trial_duration=2.0)
-    _graph_starting_paused(procs, tmp_path, "ck_action")
-    with TestNode("action_caller") as tn:
+    babble, trials = dict(duration=3.0, seed=11), dict(trials=1, trial_duration=2.0)
+    resume = ("-p", "resume:=true")
+    with TestNode("caller") as tn:
         babbling = ActionProbe(tn, Babbling, "/g2p/babbling")
         refinement = ActionProbe(tn, Refinement, "/g2p/refinement")
-        handle = babbling.send(Babbling.Goal(**babble_goal))
-        assert handle.accepted
-        _resume(tn)
-        status, by_action = babbling.result(handle)
-        assert status == GoalStatus.STATUS_SUCCEEDED and by_action.success, by_action.message
-        handle = refinement.send(Refinement.Goal(**trials))
-        assert handle.accepted
-        status, refined_by_action = refinement.result(handle)
-        assert status == GoalStatus.STATUS_SUCCEEDED, refined_by_action.message
-    procs.stop_all()
-
-    learner = _graph_starting_paused(procs, tmp_path, "ck_service")
-    with TestNode("service_caller") as tn:
-        out: dict = {}
-        t = threading.Thread(target=lambda: out.update(
-            r=tn.call(Babble, "/g2p/babble", Babble.Request(**babble_goal), timeout_s=300)))
-        t.start()
-        wait_for(lambda: "babbling for 3 s" in procs.output(learner), 60, "the babbling run to be armed")
-        _resume(tn)
-        t.join(300)
-        by_service = out["r"]
-        assert by_service.success, by_service.message
-        refined_by_service = tn.call(Refine, "/g2p/refine", Refine.Request(**trials), timeout_s=300)
-        assert refined_by_service.success, refined_by_service.message
+        _graph_starting_paused(procs, tmp_path, "ck_action")
+        babbled_a = _by_action(babbling, tn, Babbling.Goal(**babble))
+        learner = _graph_starting_paused(procs, tmp_path, "ck_service")
+        babbled_s = _by_service(procs, learner, tn, Babble, "/g2p/babble", Babble.Request(**babble),
+                                "babbling for 3 s")
+        # A trial each, from the checkpoint of each babbling run, on a fresh paused graph.
+        _graph_starting_paused(procs, tmp_path, "ck_action", resume)
+        refined_a = _by_action(refinement, tn, Refinement.Goal(**trials))
+        learner = _graph_starting_paused(procs, tmp_path, "ck_service", resume)
+        refined_s = _by_service(procs, learner, tn, Refine, "/g2p/refine", Refine.Request(**trials),
+                                "trial 1/1: 2 s of trot from the next tick")
 
     # The same ticks, the same data, the same maps.
-    assert (by_action.samples, by_action.train_loss) == (by_service.samples, by_service.train_loss)
-    assert by_action.trained
-    assert by_action.message.rsplit(" in ", 1)[0] == by_service.message.rsplit(" in ", 1)[0]  # but the training time
-    assert list(refined_by_action.rmse_mean) == list(refined_by_service.rmse_mean)
-    assert refined_by_action.trials_completed == 1
-    assert [r.dataset_size for r in refined_by_action.results] == [r.dataset_size for r in refined_by_service.results]
+    assert (babbled_a.samples, babbled_a.train_loss) == (babbled_s.samples, babbled_s.train_loss)
+    assert babbled_a.trained
+    assert babbled_a.message.rsplit(" in ", 1)[0] == babbled_s.message.rsplit(" in ", 1)[0]  # but the training time
+    assert refined_a.trials_completed == 1 and [r.trial for r in refined_a.results] == [1]
+    assert list(refined_a.rmse_mean) == list(refined_s.rmse_mean)
+    assert [(r.dataset_size, r.train_loss) for r in refined_a.results] == \
+        [(r.dataset_size, r.train_loss) for r in refined_s.results]
 
 
 def test_a_cancel_keeps_what_was_learned_and_bad_goals_are_rejected(procs, tmp_path):

@@ -432,6 +432,8 @@ class LearnerNode(Node):
                 job.trial, job.stage = k + 1, "trial"
                 phase = self.session.begin_trial(duration_s, sampler.sample, kind, sampler.period_s)
                 job.running = phase
+                self._say(f"trial {k + 1}/{trials}: {duration_s:g} s of {kind or 'the task'} from the next tick "
+                          f"({job.source})")
                 self._resume_sim()  # paused after the previous phase: this trial starts at the next tick
                 job.progress()
                 self._wait_phase(job, phase)
