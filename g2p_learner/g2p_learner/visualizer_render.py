@@ -10,8 +10,8 @@ scales (CUBE, LINE_LIST with per-vertex colours, LINE_STRIP, SPHERE_LIST), not t
 geometry, so it shows what the message holds.
 
 The moment is ``--time`` seconds of robot time after the first marker message; by default the
-last moment at which a desired foot path is shown (the end of the last trial), or the last
-message if no trial ran. Exit status: 0 on success, 1 if the bag cannot be read or holds no
+moment one second of robot time before the desired foot paths last grew (near the end of the
+last trial), or the last message if no trial ran. Exit status: 0 on success, 1 if the bag cannot be read or holds no
 markers.
 """
 from __future__ import annotations
@@ -30,6 +30,10 @@ from g2p_learner.bag_reader import Bag, BagError, decode
 from g2p_learner.markers import NS_DESIRED, tension_rgba
 
 MARKERS_TOPIC = "/quad/markers"
+TRIAL_GAP_NS = 2_000_000_000
+"""Desired paths that stop growing for longer than this (robot time) belong to two trials."""
+BEFORE_END_NS = 1_000_000_000
+"""The default moment: this long (robot time) before the desired paths last grew."""
 _PT_PER_M = 600.0  # line widths and sphere sizes: marker scale (m) to points at the figure's size
 
 
@@ -44,9 +48,11 @@ class Snapshot:
     stamp_ns: int
     markers: dict[tuple[str, int], Any]
 
-    def shows_desired(self) -> bool:
-        return any(ns == NS_DESIRED and m.action == Marker.ADD and len(m.points) >= 2
-                   for (ns, _), m in self.markers.items())
+    def desired_ends(self) -> tuple | None:
+        """The last point of each desired foot path shown, or None if none is shown."""
+        ends = tuple((m.points[-1].x, m.points[-1].y, m.points[-1].z) for (ns, _), m in sorted(self.markers.items())
+                     if ns == NS_DESIRED and m.action == Marker.ADD and len(m.points) >= 2)
+        return ends or None
 
 
 def snapshot(bag_path: Path, time_s: float | None = None) -> Snapshot:
@@ -60,8 +66,9 @@ def snapshot(bag_path: Path, time_s: float | None = None) -> Snapshot:
         messages = bag.messages([MARKERS_TOPIC])
         shown: dict[tuple[str, int], Any] = {}
         first_ns = None
-        best: Snapshot | None = None
+        growing: list[Snapshot] = []
         last: Snapshot | None = None
+        prev_ends = None
         for raw in messages:
             msg = decode(raw)
             if not msg.markers:
@@ -80,14 +87,23 @@ def snapshot(bag_path: Path, time_s: float | None = None) -> Snapshot:
                 else:
                     shown[key] = m
             last = Snapshot(stamp_ns, dict(shown))
-            if time_s is None and last.shows_desired():
-                best = last
+            if time_s is None:
+                ends = last.desired_ends()
+                if ends is not None and ends != prev_ends:  # the desired paths still grow: a trial runs
+                    if growing and stamp_ns - growing[-1].stamp_ns > TRIAL_GAP_NS:
+                        growing = []  # a later trial
+                    growing.append(last)
+                prev_ends = ends
     except BagError as exc:
         raise RenderError(str(exc)) from None
     if last is None:
         raise RenderError(f"{bag_path} holds no {MARKERS_TOPIC} messages: record them (the experiment does unless "
                           "--no-markers), or replay the bag's joint states through the visualizer and record that")
-    return best or last
+    if not growing:
+        return last
+    # Shortly before the end of the last trial: the legs still track, the tendons still pull.
+    want_ns = growing[-1].stamp_ns - BEFORE_END_NS
+    return min(growing, key=lambda snap: abs(snap.stamp_ns - want_ns))
 
 
 def _rgba(c: Any) -> tuple[float, float, float, float]:
@@ -157,8 +173,9 @@ def render(snap: Snapshot, out: Path, title: str | None = None) -> Path:
     import matplotlib.pyplot as plt
     from matplotlib.lines import Line2D
 
-    fig = plt.figure(figsize=(10.0, 5.0), dpi=150)
-    ax3 = fig.add_subplot(1, 2, 1, projection="3d")
+    fig = plt.figure(figsize=(10.0, 4.6), dpi=150)
+    grid = fig.add_gridspec(1, 2, width_ratios=(1.3, 1.0))
+    ax3 = fig.add_subplot(grid[0], projection="3d")
     seen = np.concatenate([np.asarray(p).reshape(-1, 3) for p in _draw(ax3, snap.markers, True)])
     lo, hi = seen.min(axis=0), seen.max(axis=0)
     centre, half = (lo + hi) / 2, (hi - lo).max() / 2 * 1.05
@@ -170,9 +187,8 @@ def render(snap: Snapshot, out: Path, title: str | None = None) -> Path:
     ax3.set_xlabel("x (m)")
     ax3.set_ylabel("y (m)")
     ax3.set_zlabel("z (m)")
-    ax3.set_title("perspective")
     ax3.tick_params(labelsize=6)
-    ax2 = fig.add_subplot(1, 2, 2)
+    ax2 = fig.add_subplot(grid[1])
     _draw(ax2, snap.markers, False)
     ax2.set_aspect("equal")
     ax2.set_xlim(lo[0] - 0.03, hi[0] + 0.03)
@@ -186,12 +202,12 @@ def render(snap: Snapshot, out: Path, title: str | None = None) -> Path:
               *(Line2D([], [], color=tension_rgba(u, 1.0), lw=1.5, label=f"tendon at {label}")
                 for u, label in ((0.0, "0 N"), (0.5, "max_tension_n / 2"), (1.0, "max_tension_n"))),
               Line2D([], [], color=(0.1, 0.7, 0.25), lw=1.5, label="desired foot path (last cycle)"),
-              Line2D([], [], color=(0.5, 0.5, 0.5), lw=1.5, alpha=0.7, label="measured foot trail (last cycle)")]
+              Line2D([], [], color=(0.85, 0.55, 0.2), lw=1.5, alpha=0.7, label="measured foot trail (last cycle)")]
     fig.legend(handles=legend, loc="lower center", ncol=4, fontsize=7, frameon=False, bbox_to_anchor=(0.5, 0.0))
     stamp_s = snap.stamp_ns / 1e9
     fig.suptitle(title or f"/quad/markers at {stamp_s:.2f} s of robot time (frame "
                  f"'{next(iter(snap.markers.values())).header.frame_id}')", fontsize=9)
-    fig.subplots_adjust(left=0.02, right=0.98, top=0.9, bottom=0.2, wspace=0.1)
+    fig.subplots_adjust(left=0.0, right=0.98, top=0.93, bottom=0.15, wspace=0.05)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out)
     plt.close(fig)
