@@ -372,3 +372,27 @@ def test_experiment_records_markers_unless_told_not_to(args, env, want):
     out = subprocess.run(["bash", "-c", script, "_", *args], capture_output=True, text=True, env=env, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().splitlines()[-1] == f"markers={want}"
+
+
+def test_render_picks_a_moment_of_the_last_trial(tmp_path):
+    from rclpy.serialization import serialize_message
+
+    from g2p_learner.bag_writer import BagWriter
+
+    scene = MarkerScene(LegGeometry(), SceneSettings())
+    writer = BagWriter(tmp_path / "bag")
+    writer.add_topic("/quad/markers", "visualization_msgs/msg/MarkerArray")
+    q = _random_angles(np.random.default_rng(2), 1001)
+    for k in range(1001):  # 10 s of 10 ms ticks; trials from 1 to 3 s and from 5 to 7 s
+        ns = k * 10_000_000
+        if 100 <= k < 300 or 500 <= k < 700:
+            scene.add_desired(ns, q[k])
+        if scene.due(ns):
+            writer.write("/quad/markers", serialize_message(scene.update(ns, q[k], window_s=1.0)), ns)
+    writer.close()
+    snap = visualizer_render.snapshot(tmp_path / "bag")
+    assert 5.4e9 <= snap.stamp_ns <= 6.1e9, snap.stamp_ns  # a second before the paths last grew (~7 s)
+    assert snap.desired_ends() is not None
+    assert np.array_equal(points_of(snap.markers[(NS_FEET, 0)]), foot_positions(q[snap.stamp_ns // 10_000_000]))
+    early = visualizer_render.snapshot(tmp_path / "bag", time_s=0.5)
+    assert early.stamp_ns <= 0.5e9 and early.desired_ends() is None
