@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -119,7 +119,6 @@ class Feedback:
     trials: int = 0
     last_rmse_mean_rad: float | None = None
     """Mean RMSE of the last completed trial; None before the first."""
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 def _stamp_s(stamp: Any) -> float:
