@@ -10,7 +10,7 @@ also runs, in-process and for scale only, the same trial driven open loop by MuJ
 dynamics (see g2p_learner.oracle), on the same plant settings.
 
     python bench/bench_learning.py                      # 5 min babbling, 15 trials of 20 s
-    python bench/bench_learning.py --babble 60 --trials 5 --set feedback:=false
+    python bench/bench_learning.py --babble 60 --trials 5 --set feedback.enabled:=false
     python bench/bench_learning.py --plant mass_scale:=1.5 --task orbit --oracle
 """
 from __future__ import annotations
@@ -40,7 +40,7 @@ def _parse() -> argparse.Namespace:
     p.add_argument("--trials", type=int, default=15)
     p.add_argument("--trial-duration", type=float, default=20.0)
     p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--set", action="append", default=[], metavar="NAME:=VALUE", help="learner parameter")
+    p.add_argument("--set", action="append", default=[], metavar="NAME:=VALUE", help="learner parameter, e.g. maps.hidden:=12 or preset:=paper")
     p.add_argument("--plant", action="append", default=[], metavar="NAME:=VALUE", help="sim_driver parameter")
     p.add_argument("--task", default="trot")
     p.add_argument("--task-set", action="append", default=[], metavar="NAME:=VALUE",
