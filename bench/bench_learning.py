@@ -40,7 +40,8 @@ def _parse() -> argparse.Namespace:
     p.add_argument("--trials", type=int, default=15)
     p.add_argument("--trial-duration", type=float, default=20.0)
     p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--set", action="append", default=[], metavar="NAME:=VALUE", help="learner parameter, e.g. maps.hidden:=12 or preset:=paper")
+    p.add_argument("--set", action="append", default=[], metavar="NAME:=VALUE",
+                   help="learner parameter, e.g. maps.hidden:=12 or preset:=paper")
     p.add_argument("--plant", action="append", default=[], metavar="NAME:=VALUE", help="sim_driver parameter")
     p.add_argument("--task", default="trot")
     p.add_argument("--task-set", action="append", default=[], metavar="NAME:=VALUE",
