@@ -37,6 +37,7 @@ DAQ_WATCHDOG_S = 0.05
 MARGIN_S = 0.1  # the probe's view of when a fault began may lag the DAQ by this much on a loaded machine
 FAULT_S = 0.5
 GOOD_V = 3.0
+CUT_S = 3.0  # the DAQ link cut lasts this long
 
 
 class Observer:
@@ -123,6 +124,16 @@ def test_hw_bridge_and_daq_under_garbage_kills_and_a_cut_link(procs, faults):
     bridge = procs.start(bridge_args, name="hw_bridge")
     node = "/hw_bridge"
     obs = Observer(state, command)
+    procs_of = {"bridge": bridge}
+
+    def until_driven(tn: TestNode, since: int, timeout_s: float) -> bool:
+        """Wait until the DAQ is driven again; give up at once if hw_bridge has exited."""
+        tn.wait_until(lambda: obs.driven(since) or procs_of["bridge"].poll() is not None, timeout_s)
+        return obs.driven(since)
+
+    def bridge_answers(tn: TestNode, timeout_s: float = 20.0) -> bool:
+        return procs_of["bridge"].poll() is None and answers(tn, node, timeout_s=timeout_s)
+
     try:
         with TestNode("fault_probe") as tn:
             cmdr = Commander(tn)
@@ -132,7 +143,7 @@ def test_hw_bridge_and_daq_under_garbage_kills_and_a_cut_link(procs, faults):
                 fault = f"/quad/motor_command {kind} (hw_bridge)" if kind != "silence" else "hw_bridge's commander dead"
                 cmdr.mode = "good"
                 start, _ = obs.mark()
-                ok = tn.wait_until(lambda start=start: obs.driven(start), 10)
+                ok = until_driven(tn, start, 10)
                 faults.check(fault, "driven before the fault", bool(ok))
                 index, t0 = obs.mark()
                 cmdr.mode = kind
@@ -143,12 +154,12 @@ def test_hw_bridge_and_daq_under_garbage_kills_and_a_cut_link(procs, faults):
             cmdr.mode = "burst"
             time.sleep(FAULT_S)
             faults.check("motor command burst 10x (hw_bridge)", "driven, finite", obs.driven())
-            faults.check("motor command burst 10x (hw_bridge)", "node still answers", answers(tn, node))
+            faults.check("motor command burst 10x (hw_bridge)", "node still answers", bridge_answers(tn))
             cmdr.mode = "good"
             refuse_bad_parameters(tn, node, lambda what, ok, d: faults.check(
                 f"{node} bad parameter", f"{what} refused", ok, d))
             start, _ = obs.mark()
-            faults.check(f"{node} bad parameter", "still driven", bool(tn.wait_until(lambda: obs.driven(start), 10)))
+            faults.check(f"{node} bad parameter", "still driven", until_driven(tn, start, 10))
 
             # hw_bridge killed while driving, then started again.
             index, t0 = obs.mark()
@@ -157,25 +168,30 @@ def test_hw_bridge_and_daq_under_garbage_kills_and_a_cut_link(procs, faults):
             time.sleep(FAULT_S)
             held, why = _zero_after(obs.since(index), t0)
             faults.check("hw_bridge kill -9", "motors at zero within the watchdog period", held, why)
-            bridge = procs.start(bridge_args, name="hw_bridge_again")
+            bridge = procs_of["bridge"] = procs.start(bridge_args, name="hw_bridge_again")
             start, _ = obs.mark()
             faults.check("hw_bridge kill -9", "driven again after a restart",
-                         bool(tn.wait_until(lambda: obs.driven(start), 60)))
+                         until_driven(tn, start, 60), f"hw_bridge exit status {bridge.poll()}")
 
             # The DAQ link cut (daq_server stopped) and restored.
+            # Longer than hw_bridge's reconnect_after (2 s): the bridge rebuilds its sockets meanwhile.
             daq.send_signal(signal.SIGSTOP)
+            t_cut = time.monotonic()
             time.sleep(1.0)
-            faults.check("DAQ link cut", "hw_bridge still answers", answers(tn, node, timeout_s=10))
+            faults.check("DAQ link cut", "hw_bridge still answers", bridge_answers(tn, timeout_s=10))
             with cmdr.lock:
                 n_cut = len(cmdr.joints)
             time.sleep(0.5)
             with cmdr.lock:
                 made_up = len(cmdr.joints) - n_cut
             faults.check("DAQ link cut", "no joint state made up while cut", made_up <= 1, f"{made_up} during the cut")
+            time.sleep(max(0.0, CUT_S - (time.monotonic() - t_cut)))
             index, _ = obs.mark()
             daq.send_signal(signal.SIGCONT)
             faults.check("DAQ link cut", "driven again once restored",
-                         bool(tn.wait_until(lambda: obs.driven(index), 30)))
+                         until_driven(tn, index, 30))
+            faults.check("DAQ link cut", "hw_bridge survives it", bridge.poll() is None,
+                         f"hw_bridge exited with status {bridge.poll()}")
             after = obs.since(index)
             # The DAQ's first frames after the cut: its last command is older than the watchdog.
             first = after[0] if after else None
@@ -187,11 +203,11 @@ def test_hw_bridge_and_daq_under_garbage_kills_and_a_cut_link(procs, faults):
             # The DAQ server killed and started again.
             daq.send_signal(signal.SIGKILL)
             daq.wait(10)
-            faults.check("daq_server kill -9", "hw_bridge still answers", answers(tn, node, timeout_s=10))
+            faults.check("daq_server kill -9", "hw_bridge still answers", bridge_answers(tn, timeout_s=10))
             index, _ = obs.mark()
             daq = procs.start(daq_args, name="daq_server_again")
             faults.check("daq_server kill -9", "driven again after a restart",
-                         bool(tn.wait_until(lambda: obs.driven(index), 60)))
+                         until_driven(tn, index, 60))
             new = [f for f in obs.since(index)]
             faults.check("daq_server kill -9", "a new DAQ session starts at zero",
                          bool(new) and np.all(new[0][1] == 0.0), f"first frame {new[0][1][:3] if new else None}")
@@ -202,7 +218,8 @@ def test_hw_bridge_and_daq_under_garbage_kills_and_a_cut_link(procs, faults):
             faults.check("every fault", "no NaN in a joint state's angles or velocities (hw_bridge)",
                          bool(joints) and not bad, f"{len(bad)} of {len(joints)}: {bad[:3]}")
             faults.check("every fault", "no NaN applied by the DAQ", all(finite(f[1]) for f in obs.since(0)))
-            faults.check("every fault", "hw_bridge still answers", answers(tn, node))
+            faults.check("every fault", "hw_bridge still answers", bridge_answers(tn),
+                         f"hw_bridge exit status {bridge.poll()}")
     finally:
         obs.close()
     faults.verify()
