@@ -50,7 +50,10 @@ def _parse() -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--physics-rate", type=float, default=0.0, help="sim_driver physics_rate (0: the config file's)")
     p.add_argument("--transport", default="", help="FASTDDS_BUILTIN_TRANSPORTS for the graph (e.g. UDPv4, SHM); "
-                                                   "empty: Fast DDS's default (SHM + UDPv4)")
+                                                   "empty: Fast DDS's default (SHM + UDPv4). Only with "
+                                                   "--discovery-range SUBNET: under LOCALHOST the rmw sets the "
+                                                   "transports itself (shared memory and UDP on loopback)")
+    p.add_argument("--discovery-range", default="LOCALHOST", help="ROS_AUTOMATIC_DISCOVERY_RANGE for the graph")
     p.add_argument("--publication-mode", default="", help="RMW_FASTRTPS_PUBLICATION_MODE for the graph")
     p.add_argument("--no-recorder", action="store_true")
     p.add_argument("--py-spy", action="store_true", help="sample each process with py-spy --native")
@@ -242,7 +245,7 @@ def main() -> int:
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="bench_graph_profile_"))
     work.mkdir(parents=True, exist_ok=True)
     domain = args.domain or 100 + os.getpid() % 100
-    env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": args.discovery_range,
            "PYTHONUNBUFFERED": "1"}
     for key, value in (("FASTDDS_BUILTIN_TRANSPORTS", args.transport),
                        ("RMW_FASTRTPS_PUBLICATION_MODE", args.publication_mode)):
@@ -344,8 +347,9 @@ def main() -> int:
                 for k in ("ticks", "commands", "stale_commands", "future_commands", "rejected_commands",
                           "lockstep_timeouts", "watchdog_trips", "physics_resets")}
     print(f"# lockstep graph, {args.phase}, {ticks} ticks ({ticks * period_s:g} s robot) in {w1 - w0:.1f} s wall; "
-          f"transport {args.transport or 'default'}, publication mode {args.publication_mode or 'default'}, "
-          f"physics_rate {args.physics_rate or 'config'}; load {os.getloadavg()[0]:.1f}")
+          f"discovery {args.discovery_range}, transport {args.transport or 'default'}, "
+          f"publication mode {args.publication_mode or 'default'}, physics_rate {args.physics_rate or 'config'}; "
+          f"load {os.getloadavg()[0]:.1f}")
     print("CPU us per control tick, by thread group (user + system, /proc/PID/task/*/stat)")
     print(f"{'process':22s} " + " ".join(f"{g:>9s}" for g in (*groups, "total")))
     for n in names:
