@@ -113,6 +113,7 @@ def thread_cpu(pid: int) -> dict[str, float]:
 
 # Where a py-spy sample belongs: the first rule, from the innermost frame outwards, that
 # matches a frame. A frame is "function (file:line)" for Python, "function (library)" native.
+# numpy's own frames match no rule: its work counts for the code that called it.
 # Samples whose innermost frame waits (a condition variable, a lock, a wait set) are idle:
 # py-spy's --native mode does not leave them out itself.
 IDLE = re.compile(r"pthread_cond_(timed)?wait|sem_(timed)?wait|epoll_wait|WaitSet::wait|PyThread_acquire_lock|"
@@ -128,9 +129,9 @@ CATEGORIES: tuple[tuple[str, re.Pattern], ...] = (
                                 r"jobs\.py|feedback\.py|torch")),
     ("message building", re.compile(r"messages\.py|timeutil\.py|_msg \(|msg/_|\.tolist|_doubles|"
                                     r"Time\.__init__|Header\.__init__")),
-    ("node's own work", re.compile(r"plant\.py|tension_pi\.py|kinematics\.py|validate\.py|arrays\.py|"
-                                   r"numpy|_node\.py")),
-    ("executor", re.compile(r"executor|node_main\.py|rclpy/|_rclpy_pybind11|Future|task\.py|threading\.py")),
+    ("plant io, PI, checks", re.compile(r"plant\.py|tension_pi\.py|kinematics\.py|validate\.py|arrays\.py")),
+    ("callbacks", re.compile(r"_node\.py|params\.py|node_main\.py")),
+    ("executor", re.compile(r"executor|rclpy/|_rclpy_pybind11|Future|task\.py|threading\.py")),
 )
 
 
