@@ -72,7 +72,7 @@ def _start(args: list[str], log: Path, env: dict) -> subprocess.Popen:
                                 start_new_session=True)
 
 
-def _stop(proc: subprocess.Popen) -> None:
+def _end(proc: subprocess.Popen) -> None:
     if proc.poll() is not None:
         return
     try:
@@ -332,7 +332,7 @@ def main() -> int:
     finally:
         for n in [n for n in names if n != "recorder"] + ["recorder"]:
             if n in procs:
-                _stop(procs[n])
+                _end(procs[n])
         probe.close()
 
     (t0, cpu0, w0, diag0), (t1, cpu1, w1, diag1) = marks
