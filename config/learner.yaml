@@ -60,13 +60,10 @@ learner:
     #   threads_paused: 2  # torch threads for training while the learner has paused the simulation (pause_while_training with a driver serving /quad/pause): nothing else runs then; same weights, less time (run time)
     # feedback:  # position-error feedback through the maps in trials
     #   enabled: true  # position-error feedback in trials (run time)
-    #   kq: 0.0  # position error -> position input (run time)
-    #   kq_i: 0.0  # integral of position error -> position input (1/s) (run time)
     #   measured_position: true  # feedback: measured angles as the maps' position input (computed-torque style) (run time)
     #   measured_band: 1000.0  # with measured_position, keep the position input this close to the reference (rad) (run time)
     #   kp: 400.0  # position error -> acceleration (1/s^2) (run time)
     #   kv: 40.0  # velocity error -> acceleration (1/s) (run time)
-    #   kp_vel: 0.0  # position error -> velocity (1/s) (run time)
     #   ki: 500.0  # integral of position error -> acceleration (1/s^3) (run time)
     #   ki_after: 5  # ki acts only after this many trials of the session (while the maps are poor the integral winds legs into their stops) (run time)
     #   integral_limit: 0.05  # bound on the error integral (rad s) (run time)

@@ -77,7 +77,7 @@ def test_the_task_is_sampled_twice_per_tick():
 
 
 def test_feedback_law_and_switch():
-    fb = FeedbackConfig(enabled=True, kp=100.0, kv=0.0, kp_vel=2.0, ki=0.0, start_blend_s=0.0)
+    fb = FeedbackConfig(enabled=True, kp=100.0, kv=0.0, ki=0.0, start_blend_s=0.0)
     probe = _Probe()
     ctl = TrialController(probe, _sample, fb, dt_s=0.01, lead_s=0.05)
     act, desired = ctl.step(1.0, np.full(8, 0.05))  # error e = 0.1 - 0.05 = 0.05
@@ -85,7 +85,7 @@ def test_feedback_law_and_switch():
     np.testing.assert_allclose(desired[0], 0.1)
     x = probe.seen[-1]
     np.testing.assert_allclose(x[:, 0], 0.1 * 1.05)  # position input is the desired one, ahead
-    np.testing.assert_allclose(x[:, 2], 0.1 + 2.0 * 0.05)  # velocity input + kp_vel e
+    np.testing.assert_allclose(x[:, 2], 0.1)  # velocity input: the desired one
     np.testing.assert_allclose(x[:, 4], 100.0 * 0.05)  # acceleration input + kp e
     off = _Probe()
     fb_off = FeedbackConfig(enabled=False, kp=100.0, start_blend_s=0.0)

@@ -57,13 +57,10 @@ GROUPS: dict[str, dict[str, str]] = {
     },
     "feedback": {
         "feedback": "enabled",
-        "kq": "kq",
-        "kq_i": "kq_i",
         "measured_position": "measured_position",
         "measured_band": "measured_band",
         "kp": "kp",
         "kv": "kv",
-        "kp_vel": "kp_vel",
         "ki": "ki",
         "ki_after": "ki_after",
         "integral_limit": "integral_limit",

@@ -5,8 +5,8 @@ ahead (``lag_ticks`` ticks, the same lag the training pairs use: the activation 
 up in the kinematics that much later), adds feedback from the measured angles, and asks each
 leg's map for its activations:
 
-    q_in   = q_d(t + L)   + kq e + kq_i integral(e)
-    q'_in  = q'_d(t + L)  + kp_vel e
+    q_in   = q_d(t + L)   (or the measured angle, with measured_position)
+    q'_in  = q'_d(t + L)
     q''_in = q''_d(t + L) + kv e' + kp e + ki integral(e)
 
 with e = q_d(t) - q(t) and e' = q'_d(t) - q'(t), q' of the measured angles estimated causally
@@ -61,9 +61,6 @@ class FeedbackConfig:
 
     Attributes:
         enabled: False runs the maps alone on the desired kinematics.
-        kq: position error into the position input (dimensionless): the map then supplies the
-            static torque (gravity, mostly) of a pose beyond the desired one, which pulls the leg back.
-        kq_i: integral of the position error into the position input (1/s).
         measured_position: feed the measured angles (not the desired ones) as the maps'
             position input, as a computed-torque law evaluates the static torques at the
             actual pose; the feedback then acts through the acceleration input.
@@ -71,7 +68,6 @@ class FeedbackConfig:
             of the reference (rad).
         kp: position error into the acceleration input (1/s^2).
         kv: velocity error into the acceleration input (1/s).
-        kp_vel: position error into the velocity input (1/s).
         ki: integral of the position error into the acceleration input (1/s^3).
         integral_limit: bound on |integral(e)| (rad s), against wind-up.
         velocity_cutoff_hz: low-pass corner of the causal velocity estimate of the measured angles.
@@ -116,13 +112,10 @@ class FeedbackConfig:
     """
 
     enabled: bool = True
-    kq: float = 0.0
-    kq_i: float = 0.0
     measured_position: bool = False
     measured_band: float = 1000.0
     kp: float = 400.0
     kv: float = 40.0
-    kp_vel: float = 0.0
     ki: float = 0.0
     integral_limit: float = 0.05
     velocity_cutoff_hz: float = 20.0
@@ -139,7 +132,7 @@ class FeedbackConfig:
     cocontract_ridge: float = COCONTRACT_RIDGE
 
     def validate(self) -> None:
-        for name in ("kq", "kq_i", "kp", "kv", "kp_vel", "ki", "integral_limit", "knee_gain", "measured_band"):
+        for name in ("kp", "kv", "ki", "integral_limit", "knee_gain", "measured_band"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"feedback {name} must be finite and >= 0, got {v}")
@@ -324,8 +317,6 @@ class TrialController:
                 # far off its path (against a stop) is not asked about poses the maps never saw.
                 band = self.fb.measured_band
                 q_in = ahead[0] + clip(q_meas - ref_now[0], -band, band)
-            q_in = q_in + self.fb.kq * e + self.fb.kq_i * self._integral
-            v_in += self.fb.kp_vel * e
             a_fb = self._gain * (self.fb.kv * ev + self.fb.kp * e + self.fb.ki * self._integral)
             a_in += a_fb
             if self.feedforward is not None:

@@ -190,16 +190,12 @@ class LearnerConfig:
                "with a driver serving /quad/pause): nothing else runs then; same weights, less time", "dynamic": True})
     # refinement
     feedback: bool = field(default=True, metadata={"doc": "position-error feedback in trials", "dynamic": True})
-    kq: float = field(default=0.0, metadata={"doc": "position error -> position input", "dynamic": True})
-    kq_i: float = field(default=0.0, metadata={"doc": "integral of position error -> position input (1/s)",
-                                               "dynamic": True})
     measured_position: bool = field(default=True, metadata={
         "doc": "feedback: measured angles as the maps' position input (computed-torque style)", "dynamic": True})
     measured_band: float = field(default=1000.0, metadata={
         "doc": "with measured_position, keep the position input this close to the reference (rad)", "dynamic": True})
     kp: float = field(default=400.0, metadata={"doc": "position error -> acceleration (1/s^2)", "dynamic": True})
     kv: float = field(default=40.0, metadata={"doc": "velocity error -> acceleration (1/s)", "dynamic": True})
-    kp_vel: float = field(default=0.0, metadata={"doc": "position error -> velocity (1/s)", "dynamic": True})
     ki: float = field(default=500.0, metadata={"doc": "integral of position error -> acceleration (1/s^3)",
                                              "dynamic": True})
     ki_after: int = field(default=5, metadata={
@@ -279,8 +275,8 @@ class LearnerConfig:
                          clip_quantile=self.clip_quantile)
 
     def feedback_config(self) -> FeedbackConfig:
-        return FeedbackConfig(self.feedback, self.kq, self.kq_i, self.measured_position, self.measured_band,
-                              self.kp, self.kv, self.kp_vel, self.ki, self.integral_limit, self.velocity_cutoff_hz,
+        return FeedbackConfig(self.feedback, self.measured_position, self.measured_band,
+                              self.kp, self.kv, self.ki, self.integral_limit, self.velocity_cutoff_hz,
                               self.start_blend, self.knee_gain, self.end_blend, self.recover, self.stuck_error,
                               self.stuck_time, self.recover_max, self.monotone_steps, self.monotone_above,
                               self.cocontract, self.cocontract_ridge)
