@@ -25,6 +25,13 @@ from g2p_common.names import JOINT_NAMES
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 SHORT = ["--babble-s", "40", "--trials", "2", "--trial-s", "4", "--no-setup"]  # the learner needs ~40 s of babbling
+# Small maps and short trainings (flat and grouped names, as the learner may name them): these
+# tests are about the scripts, and a loaded machine stretches the default training many times.
+_LIGHT = {"maps": {"ensemble": 1, "hidden": 16},
+          "training": {"epochs_babble": 5, "min_steps_babble": 200, "epochs_refine": 2, "min_steps_refine": 50,
+                       "max_steps_refine": 100}}
+LIGHT_LEARNER = " ".join(f"{prefix}{name}:={value}" for group, values in _LIGHT.items()
+                         for name, value in values.items() for prefix in ("", f"{group}."))
 RUN_TIMEOUT_S = 900
 RESULT_FILES = ("bag/metadata.yaml", "maps/maps.pt", "summary.csv", "summary.txt", "run.yaml",
                 "fig3_foot_paths.png", "fig4_rmse_boxplot.png", "fig5_joint_tracking.png")
@@ -44,6 +51,7 @@ def _start(script: str, args: list[str], tmp_path: Path, name: str) -> tuple[sub
     out_log, err_log = tmp_path / f"{name}.out", tmp_path / f"{name}.err"
     # The default lock folder, shared with every other run on this machine.
     env = {k: v for k, v in os.environ.items() if k not in ("ROS_DOMAIN_ID", "G2P_LOCK_DIR")}
+    env.setdefault("G2P_LEARNER_PARAMS", LIGHT_LEARNER)
     out = Path(args[args.index("--out") + 1]) if "--out" in args else tmp_path
     proc = subprocess.Popen([str(REPO / "scripts" / script), *args], stdout=open(out_log, "w"),
                             stderr=open(err_log, "w"), stdin=subprocess.DEVNULL, env=env, cwd=tmp_path,
@@ -170,6 +178,7 @@ def test_experiment_and_adaptation_scripts_side_by_side(tmp_path):
     _assert_all_stopped(exp_out)
     _assert_all_stopped(ad_out)
 
+    assert "learner ready: 1 x 16 hidden" in (exp_out / "logs" / "learner.log").read_text()  # G2P_LEARNER_PARAMS
     # The experiment: everything listed, the table printed, one progress line going on.
     _check_results(exp_out, 2)
     stdout = exp_stdout.read_text()

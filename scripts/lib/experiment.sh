@@ -35,6 +35,7 @@ Options (each also an environment variable; defaults from config/experiment.yaml
   --timeout-factor F wall seconds allowed per second of robot time  (G2P_TIMEOUT_FACTOR)
   --no-markers       do not run the visualizer nor record /quad/markers (G2P_MARKERS=false)
   --no-setup         do not run scripts/setup.sh first (the workspace must be built)
+  G2P_LEARNER_PARAMS more learner parameters, NAME:=VALUE words ('maps.hidden:=16 ...')
   -h, --help         this text
 Two runs at once do not disturb each other: each takes a free ROS_DOMAIN_ID (locked;
 G2P_DOMAIN_ID forces one) and its own results folder. Ctrl-C stops every process started.
@@ -130,7 +131,10 @@ _g2p_params_file() {
 }
 
 g2p_exp_start_graph() {
-  local learner_overrides=("$@")
+  local learner_overrides=("$@") extra=()
+  # G2P_LEARNER_PARAMS: more learner parameters, NAME:=VALUE words (e.g. 'maps.ensemble:=1').
+  read -r -a extra <<<"${G2P_LEARNER_PARAMS:-}"
+  learner_overrides+=("${extra[@]}")
   local sim=(-p use_sim_time:=true)
   # The recorder first, so that it records the whole run from the first tick.
   local pf topics=$G2P_RECORD_TOPICS
