@@ -9,6 +9,7 @@ import time
 import numpy as np
 import pytest
 from conftest import REPO, wait_for
+from learn_graph import LIGHT
 from rosnode import TestNode
 from sensor_msgs.msg import JointState
 
@@ -152,14 +153,14 @@ def test_bad_requests_are_refused_with_reasons_and_nothing_is_lost(procs, tmp_pa
 
 
 def test_resume_continues_from_the_checkpoint(procs, tmp_path):
-    learner = _start_graph(procs, tmp_path, seed=5)
+    learner = _start_graph(procs, tmp_path, seed=5, learner_args=LIGHT)
     with TestNode("learn_probe") as tn:
         assert tn.call(Babble, "/g2p/babble", Babble.Request(duration=6.0, seed=5), timeout_s=300).success
         r = tn.call(Refine, "/g2p/refine", Refine.Request(trials=1, trial_duration=3.0), timeout_s=300)
         assert r.success, r.message
         before = InverseMaps.load(tmp_path / "ck" / "maps.pt")
         procs.stop(learner)
-        resumed = procs.start([*LEARNER, "-p", "seed:=5", "-p", f"checkpoint_dir:={tmp_path / 'ck'}",
+        resumed = procs.start([*LEARNER, *LIGHT, "-p", "seed:=5", "-p", f"checkpoint_dir:={tmp_path / 'ck'}",
                                "-p", "resume:=true"], name="learner_resumed")
         # Ready once it has resumed and received the (latched) task.
         wait_for(lambda: "task 'trot'" in procs.output(resumed), 60, "the resumed learner to get the task")

@@ -82,7 +82,11 @@ def test_share_clock_feeds_every_node_on_sim_time_from_one_subscription(ros_doma
 def test_stack_runs_babble_and_a_trial_with_the_contract_names(procs, tmp_path):
     run = tmp_path / "run.yaml"
     run.write_text("sim_driver:\n  ros__parameters:\n    seed: 4\n"
-                   f"learner:\n  ros__parameters:\n    seed: 4\n    checkpoint_dir: {tmp_path / 'ck'}\n")
+                   f"learner:\n  ros__parameters:\n    seed: 4\n    checkpoint_dir: {tmp_path / 'ck'}\n"
+                   # Small maps and short trainings: this is about the stack, not how well the maps learn.
+                   "    maps: {ensemble: 1, hidden: 16}\n"
+                   "    training: {epochs_babble: 5, min_steps_babble: 200, epochs_refine: 2, min_steps_refine: 50,"
+                   " max_steps_refine: 100}\n")
     stack = procs.start([PY, "-m", "g2p_learner.stack_node", "--ros-args", *PARAMS, "--params-file", str(run)],
                         name="g2p_stack")
     with TestNode("stack_probe") as tn:
