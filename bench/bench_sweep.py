@@ -33,8 +33,9 @@ from pathlib import Path
 import yaml
 
 REPO = Path(__file__).resolve().parents[1]
+# Ray's own processes; idle workers (``ray::IDLE``, which keep what a cell imported) are left out.
 RAY_OWN = ("gcs_server", "raylet", "dashboard", "log_monitor", "monitor.py", "ray::DashboardAgent",
-           "ray::RuntimeEnvAgent", "ray::IDLE")
+           "ray::RuntimeEnvAgent")
 
 
 def _parse() -> argparse.Namespace:
