@@ -7,8 +7,9 @@ split into one file per cell), and it opens in any tool without pandas and pyarr
 Each row holds the cell's settings twice: one column per setting (``plant.mass_scale``, ...),
 for spreadsheets and ``pandas.read_csv``, and the whole of them as JSON (``settings``), which
 is what the cell's key hashes. Per-trial results are JSON lists: ``rmse_deg`` (mean over the
-joints, trial 1 first), ``joint_rmse_deg`` (8 per trial, contract order), ``stuck_legs`` (the
-legs that needed a stuck-leg recovery in each trial), ``train_s`` (retraining after each trial).
+joints, trial 1 first), ``joint_rmse_deg`` (8 per trial, in the joint order fl_hip, fl_knee,
+..., hr_knee), ``stuck_legs`` (the legs that needed a stuck-leg recovery in each trial),
+``train_s`` (retraining after each trial).
 """
 from __future__ import annotations
 
