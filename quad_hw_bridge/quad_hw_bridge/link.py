@@ -2,8 +2,10 @@
 
 :class:`DaqLink` owns the SUB and PUSH sockets. ``poll`` returns the fresh STATE frames in
 order, after dropping garbage (counted by reason), duplicates and frames overtaken by newer
-ones; gaps are counted as lost. A new DAQ session (the DAQ program restarted) is reported so
-the caller can reset its estimators. ``send_command`` and ``send_heartbeat`` may be called
+ones; gaps are counted as lost. The SUB socket keeps only the newest frame (see
+:mod:`quad_hw_bridge.transport`), so frames replaced before ``poll`` read them count as lost
+too (hw_bridge's StateDecoder interpolates over them). A new DAQ session (the DAQ program
+restarted) is reported so the caller can reset its estimators. ``send_command`` and ``send_heartbeat`` may be called
 from another thread than ``poll`` (the PUSH socket is guarded by a lock). A request (e-stop,
 release, reset) rides on every outgoing frame until a STATE frame acknowledges it.
 """
@@ -129,7 +131,7 @@ class DaqLink:
             except zmq.Again:
                 break
             now_ns = self._clock_ns()
-            if len(parts) != 1:
+            if len(parts) != 1:  # a conflating SUB passes on only the last part; kept as a guard
                 self._reject("parts")
                 continue
             try:
