@@ -56,6 +56,9 @@ def _parse() -> argparse.Namespace:
     p.add_argument("--discovery-range", default="LOCALHOST", help="ROS_AUTOMATIC_DISCOVERY_RANGE for the graph")
     p.add_argument("--publication-mode", default="", help="RMW_FASTRTPS_PUBLICATION_MODE for the graph")
     p.add_argument("--no-recorder", action="store_true")
+    p.add_argument("--events-executor", default="", metavar="NAMES",
+                   help="comma-separated trajectory_generator, recorder: start these on "
+                        "g2p_common.executor.SlicedEventsExecutor instead of their own executor")
     p.add_argument("--py-spy", action="store_true", help="sample each process with py-spy --native")
     p.add_argument("--rate", type=int, default=50, help="py-spy samples per second")
     p.add_argument("--native", action="store_true",
@@ -64,6 +67,16 @@ def _parse() -> argparse.Namespace:
     p.add_argument("--json", default="", help="write the numbers here")
     p.add_argument("--keep", default="", help="folder for logs, the bag and the profiles (default: a temp folder)")
     return p.parse_args()
+
+
+# A node's own class run on the events executor (the node files keep their own main()).
+_EVENTS_MAIN = ("import sys; from g2p_common.node_main import run_node; "
+                "from g2p_common.executor import SlicedEventsExecutor; from {module} import {cls}; "
+                "sys.exit(run_node({cls}, sys.argv, executor_factory=SlicedEventsExecutor))")
+EVENTS_ENTRY = {
+    "trajectory_generator": _EVENTS_MAIN.format(module="trajectory_gen.trajectory_node", cls="TrajectoryGenerator"),
+    "recorder": _EVENTS_MAIN.format(module="g2p_learner.recorder_node", cls="RecorderNode"),
+}
 
 
 def _start(args: list[str], log: Path, env: dict) -> subprocess.Popen:
@@ -272,6 +285,11 @@ def main() -> int:
         "recorder": [PY, "-m", "g2p_learner.recorder_node", "--ros-args", "--params-file",
                      str(cfg / "recorder.yaml"), *sim, "-p", f"output:={work / 'bag'}"],
     }
+    for name in filter(None, args.events_executor.split(",")):
+        if name not in EVENTS_ENTRY:
+            raise SystemExit(f"--events-executor: {name!r} is not one of {', '.join(EVENTS_ENTRY)}")
+        ros_args = commands[name][commands[name].index("--ros-args"):]
+        commands[name] = [PY, "-c", EVENTS_ENTRY[name], *ros_args]
     names = [n for n in PROCESSES if not (args.no_recorder and n == "recorder")]
     if (work / "bag").exists():
         shutil.rmtree(work / "bag")
@@ -349,7 +367,8 @@ def main() -> int:
                           "lockstep_timeouts", "watchdog_trips", "physics_resets")}
     print(f"# lockstep graph, {args.phase}, {ticks} ticks ({ticks * period_s:g} s robot) in {w1 - w0:.1f} s wall; "
           f"discovery {args.discovery_range}, transport {args.transport or 'default'}, "
-          f"publication mode {args.publication_mode or 'default'}, physics_rate {args.physics_rate or 'config'}; "
+          f"publication mode {args.publication_mode or 'default'}, physics_rate {args.physics_rate or 'config'}, "
+          f"events executor for {args.events_executor or 'none added'}; "
           f"load {os.getloadavg()[0]:.1f}")
     print("CPU us per control tick, by thread group (user + system, /proc/PID/task/*/stat)")
     print(f"{'process':22s} " + " ".join(f"{g:>9s}" for g in (*groups, "total")))
