@@ -17,7 +17,8 @@ per-tick work, the recorder, callbacks and executor. py-spy must be installed
 
     python bench/bench_graph_profile.py                          # 20 s of babbling
     python bench/bench_graph_profile.py --seconds 30 --phase idle
-    python bench/bench_graph_profile.py --transport UDPv4        # Fast DDS without shared memory
+    python bench/bench_graph_profile.py --discovery-range SUBNET --transport UDPv4   # no shared memory
+    python bench/bench_graph_profile.py --events-executor trajectory_generator
     python bench/bench_graph_profile.py --py-spy --seconds 20
 """
 from __future__ import annotations
