@@ -16,6 +16,10 @@
   <depend>action_msgs</depend>
 
   <exec_depend>rosidl_default_runtime</exec_depend>
+  <!-- g2p_commander -->
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <member_of_group>rosidl_interface_packages</member_of_group>
 
   <export>

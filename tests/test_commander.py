@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
 from conftest import REPO
-from g2p_commander import Commander, CommanderTimeoutError, RefusedError, trials_table
-from g2p_commander.results import babble_result, feedback_from_msg, refine_result
 from ros2cli_support import ros2
 
+from g2p_commander import Commander, CommanderTimeoutError, RefusedError, trials_table
+from g2p_commander.results import babble_result, feedback_from_msg, refine_result
 from g2p_msgs.action import Babbling, Refinement
 from g2p_msgs.msg import TrialResult
 
