@@ -67,8 +67,8 @@ def test_states_stream_and_a_command_moves_the_joint_its_way():
             assert first.session == server.session and first.sim_backend
             assert first.faults & Fault.WATCHDOG  # no commander yet: motors held at zero
             later = wait_state(link, lambda f: f.seq >= first.seq + 20, "20 more states")
-            # Every seq in between was received or counted lost (the SUB keeps only the newest
-            # state, so a reader held up on a loaded machine loses some).
+            # Every seq in between was received or counted lost (a reader held up on a loaded
+            # machine gets only the newest frames of what waited).
             assert link.stats.received + link.stats.lost == later.seq - first.seq + 1
             assert link.stats.old == 0 and later.period_ns == 10_000_000
             moved = wait_state(link, lambda f: cal.to_rad(f.counts)[FL_HIP] > 0.3, "fl hip flexing",

@@ -5,12 +5,13 @@ streams states already. With a bounded SUB queue (RCVHWM) libzmq 4.3.5 stops rea
 connection once the queue is full, so the heartbeat timeout drops it, and on the reconnect a
 stale "write activated" of the old connection can restart input on the new one: the process
 aborts on ``Assertion failed: _input_stopped (src/stream_engine_base.cpp)`` (zeromq/libzmq
-3937). The link's SUB conflates (keeps the newest state only), so its queue never fills.
+3937). The link's SUB queue has no limit (the link keeps the newest frames of it), so it
+never fills.
 
 The stalls run in a child process (an abort would kill pytest). By hand::
 
     python tests/test_hw_sub_stall.py link [cycles]       # the link's own sockets
-    python tests/test_hw_sub_stall.py bounded [cycles]    # a SUB with RCVHWM 8, no CONFLATE
+    python tests/test_hw_sub_stall.py bounded [cycles]    # a SUB with RCVHWM 8, as before
 """
 from __future__ import annotations
 
@@ -79,7 +80,7 @@ class _Publisher:
 
 
 class _BoundedSub:
-    """The SUB as it was before CONFLATE: RCVHWM 8 with heartbeats."""
+    """The SUB as it was before: RCVHWM 8 with heartbeats."""
 
     def __init__(self, ctx: zmq.Context, endpoint: str) -> None:
         self.sub = ctx.socket(zmq.SUB)
@@ -171,14 +172,14 @@ def test_link_survives_not_reading_longer_than_the_heartbeat_timeout():
     assert "reconnects 0" in out, out  # the connection lived through every stall
 
 
-def test_link_sub_conflates_and_keeps_its_other_options():
+def test_link_sub_queue_has_no_limit_and_keeps_its_other_options():
     ctx = zmq.Context()
     try:
         s = transport.ClientSockets(ctx, "tcp://127.0.0.1:1", "tcp://127.0.0.1:2")
         try:
-            assert s.sub.getsockopt(zmq.CONFLATE) == 1
+            assert s.sub.getsockopt(zmq.RCVHWM) == 0 and s.sub.getsockopt(zmq.CONFLATE) == 0
             assert s.sub.getsockopt(zmq.HEARTBEAT_TIMEOUT) == transport.HEARTBEAT_TIMEOUT_MS
-            assert s.push.getsockopt(zmq.CONFLATE) == 0 and s.push.getsockopt(zmq.SNDHWM) == transport.HWM
+            assert s.push.getsockopt(zmq.SNDHWM) == transport.HWM
         finally:
             s.close()
     finally:

@@ -2,12 +2,14 @@
 
 :class:`DaqLink` owns the SUB and PUSH sockets. ``poll`` returns the fresh STATE frames in
 order, after dropping garbage (counted by reason), duplicates and frames overtaken by newer
-ones; gaps are counted as lost. The SUB socket keeps only the newest frame (see
-:mod:`quad_hw_bridge.transport`), so frames replaced before ``poll`` read them count as lost
-too (hw_bridge's StateDecoder interpolates over them). A new DAQ session (the DAQ program
-restarted) is reported so the caller can reset its estimators. ``send_command`` and ``send_heartbeat`` may be called
-from another thread than ``poll`` (the PUSH socket is guarded by a lock). A request (e-stop,
-release, reset) rides on every outgoing frame until a STATE frame acknowledges it.
+ones; gaps are counted as lost. Of the frames that waited in the SUB socket's queue (it has
+no limit, see :mod:`quad_hw_bridge.transport`) only the newest
+:data:`~quad_hw_bridge.transport.HWM` are checked and returned; the older ones count as lost
+(hw_bridge's StateDecoder interpolates over them). A new DAQ session (the DAQ program
+restarted) is reported so the caller can reset its estimators. ``send_command`` and
+``send_heartbeat`` may be called from another thread than ``poll`` (the PUSH socket is
+guarded by a lock). A request (e-stop, release, reset) rides on every outgoing frame until a
+STATE frame acknowledges it.
 """
 from __future__ import annotations
 
@@ -34,7 +36,7 @@ from quad_hw_bridge.protocol import (
     decode_state,
     encode_command,
 )
-from quad_hw_bridge.transport import ClientCurve, ClientSockets
+from quad_hw_bridge.transport import HWM, ClientCurve, ClientSockets
 
 
 @dataclass(frozen=True)
@@ -125,13 +127,14 @@ class DaqLink:
             self._maybe_reconnect()
             return out
         sub = self._sockets.sub
+        waiting: collections.deque[tuple[list[bytes], int]] = collections.deque(maxlen=HWM)  # the newest
         while True:
             try:
-                parts = sub.recv_multipart(zmq.NOBLOCK)
+                waiting.append((sub.recv_multipart(zmq.NOBLOCK), self._clock_ns()))
             except zmq.Again:
                 break
-            now_ns = self._clock_ns()
-            if len(parts) != 1:  # a conflating SUB passes on only the last part; kept as a guard
+        for parts, now_ns in waiting:
+            if len(parts) != 1:
                 self._reject("parts")
                 continue
             try:

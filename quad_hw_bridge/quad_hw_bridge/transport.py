@@ -7,18 +7,18 @@ closing socket never blocks or delivers stale commands later), the PUSH socket o
 to completed connections (IMMEDIATE), and ZMTP heartbeats notice a dead peer whose TCP
 connection did not close (a pulled cable).
 
-The SUB socket conflates (ZMQ_CONFLATE): it holds only the newest STATE frame, and its queue
-has no limit to reach, so libzmq keeps reading the connection even while the application
-does not read (hw_bridge still starting, a stalled thread). With a bounded queue (RCVHWM) a
-full queue stops the reading; the peer's heartbeats are then not seen, the heartbeat timeout
-drops the connection, and on the reconnect libzmq 4.3.5 can abort the process with
-``Assertion failed: _input_stopped (src/stream_engine_base.cpp)`` (zeromq/libzmq 3937).
-Frames replaced before they were read count as lost in the link's statistics. A conflating
-socket takes single-part messages only: the DAQ side sends nothing else, and a multi-part
-message reaches the reader as its last part alone, checked as a frame on its own. The DAQ
-side's PULL is a bound socket: a connection dropped by its heartbeat ends with its own
-session, so the reconnect race does not apply, and it keeps a bounded queue (multi-part
-frames are refused and counted there, and every client's commands are seen).
+The SUB socket's queue has no limit (RCVHWM 0), so libzmq keeps reading the connection even
+while the application does not read (hw_bridge still starting, a stalled thread); the link
+(:meth:`quad_hw_bridge.link.DaqLink.poll`) keeps only the newest :data:`HWM` frames of what
+waited. With a bounded queue a full queue stops the reading; the peer's heartbeats are then
+not seen, the heartbeat timeout drops the connection, and on the reconnect libzmq 4.3.5 can
+abort the process with ``Assertion failed: _input_stopped (src/stream_engine_base.cpp)``
+(zeromq/libzmq 3937). An unlimited queue is never full, and it never sends the "write
+activated" command that goes stale (its low-water mark is 0). ZMQ_CONFLATE would do the same
+with one frame, but it loses every frame a briefly late reader would have got from a queue,
+and it breaks multi-part messages apart. The DAQ side's PULL is a bound socket: a connection
+dropped by its heartbeat ends with its own session, so the reconnect race does not apply,
+and it keeps its bounded queue.
 
 CURVE (off by default): the DAQ side is the CURVE server with its secret key; the client
 knows the server's public key and has its own key pair. With ``clients_dir`` set, a ZAP
@@ -188,11 +188,9 @@ class ClientSockets:
             s.setsockopt(zmq.RECONNECT_IVL_MAX, RECONNECT_IVL_MAX_MS)
             s.setsockopt(zmq.HEARTBEAT_IVL, HEARTBEAT_IVL_MS)
             s.setsockopt(zmq.HEARTBEAT_TIMEOUT, HEARTBEAT_TIMEOUT_MS)
-        # CONFLATE: only the newest state is kept, and the queue never fills (libzmq sets its
-        # HWM to unlimited), so the connection is read even while nobody calls recv. A bounded
-        # queue stops reading when full; the heartbeat timeout then drops the connection and
-        # libzmq 4.3.5 can abort on its reconnect (zeromq/libzmq 3937). Set before connect.
-        self.sub.setsockopt(zmq.CONFLATE, 1)
+        # No limit: a full SUB queue would stop libzmq reading the connection (see above).
+        # Set before connect.
+        self.sub.setsockopt(zmq.RCVHWM, 0)
         self.sub.setsockopt(zmq.SUBSCRIBE, b"")
         self.push.setsockopt(zmq.SNDHWM, HWM)
         self.push.setsockopt(zmq.IMMEDIATE, 1)
