@@ -8,7 +8,8 @@ to ``OUT/runs/`` as JSON when it ends; a second call with the same ``--out`` ski
 finds, so the bench resumes where it was stopped.
 
 Columns, per row and condition: trial 1, trial 5, trial 15 and the median of trials 11-15,
-each as the median over seeds with the smallest and largest seed beside it; stuck legs (legs
+each as the median over seeds with the smallest and largest seed beside it (with fewer than 11
+trials, ``--trials``, the last column is the median of the last half of the trials); stuck legs (legs
 whose worst joint is over 10 deg in the last trial, summed over seeds); and the robot time,
 babbling plus trials, until a trial's RMSE first falls below 1 deg (median over seeds; "-"
 when a seed never gets there). Output: the table on stdout, ``OUT/ablation.csv`` (rows),
