@@ -186,5 +186,40 @@ def test_link_sub_queue_has_no_limit_and_keeps_its_other_options():
         ctx.term()
 
 
+def test_poll_after_a_backlog_returns_the_newest_frames_and_counts_the_rest_lost():
+    ctx = zmq.Context()
+    sockets = ServerSockets(ctx, "tcp://127.0.0.1:*", "tcp://127.0.0.1:*")
+    link = DaqLink(LinkConfig(sockets.pub.getsockopt_string(zmq.LAST_ENDPOINT),
+                              sockets.pull.getsockopt_string(zmq.LAST_ENDPOINT)), ctx=ctx)
+
+    def send(seq: int) -> None:
+        sockets.pub.send(encode_state(StateFrame(session=7, seq=seq, sample_time_ns=seq, tx_time_ns=seq,
+                                                 period_ns=1_000_000, counts=np.zeros(8, dtype=np.int32),
+                                                 analog=np.zeros(12), applied_v=np.zeros(12))))
+
+    try:
+        seq = 0
+        deadline = time.monotonic() + 10.0
+        while not link.poll(0.02):  # subscribed
+            seq += 1
+            send(seq)
+            assert time.monotonic() < deadline, "no first state"
+        before = (link.stats.received, link.stats.lost)
+        last = seq + 50
+        for k in range(seq + 1, last + 1):
+            send(k)
+            time.sleep(0.001)  # the PUB's own queue is short too
+        time.sleep(0.5)  # the 50 wait in the SUB's queue
+        got = [r.frame.seq for r in link.poll(1.0)]
+        assert len(got) == transport.HWM and got[-1] == last and got == sorted(got), got
+        assert link.stats.received - before[0] == transport.HWM
+        assert link.stats.received + link.stats.lost - sum(before) == 50  # the older ones count as lost
+        assert link.stats.reconnects == 0
+    finally:
+        link.close()
+        sockets.close()
+        ctx.term()
+
+
 if __name__ == "__main__":
     sys.exit(run_stalls(sys.argv[1], int(sys.argv[2]) if len(sys.argv) > 2 else 4))
