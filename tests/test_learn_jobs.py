@@ -3,6 +3,7 @@ that is killed stops its job (which keeps what it learned), and the learner stop
 SIGINT and SIGTERM while a job runs."""
 from __future__ import annotations
 
+import math
 import os
 import re
 import signal
@@ -14,6 +15,8 @@ from conftest import wait_for
 from learn_graph import PY, UNCLEAN, ActionProbe, data_set_size, start_graph, start_learner, wait_ready
 from rosnode import TestNode
 
+from g2p_learner.jobs import BABBLE_JOB, REFINE_JOB, Job, JobBoard, check_babble, check_refine
+from g2p_learner.session import RequestError
 from g2p_msgs.action import Babbling
 from g2p_msgs.msg import QuadKinematics
 from g2p_msgs.srv import Babble, Refine
@@ -150,3 +153,37 @@ def test_sigint_and_sigterm_while_a_job_runs_stop_the_learner_cleanly(procs, tmp
         assert learner.wait(30) == 0
     _assert_clean(procs, learner)
     assert "refine: stopped after 0 of 3 trials: the node is shutting down" in procs.output(learner)
+
+
+class _Phase:
+    def __init__(self, t0_s, duration_s):
+        self.t0_s, self.duration_s = t0_s, duration_s
+
+
+def test_the_job_board_holds_one_job_and_says_what_runs():
+    now = {"s": None}
+    board = JobBoard(lambda: now["s"])
+    job = Job(REFINE_JOB, "service /g2p/refine", 300.0, 15)
+    assert board.take(job) is None
+    job.trial, job.robot_s_before, job.running = 3, 40.0, _Phase(t0_s=100.0, duration_s=20.0)
+    now["s"] = 101.2
+    other = Job(BABBLE_JOB, "action /g2p/babbling", 5.0)
+    assert board.take(other) == "busy: refine running (service /g2p/refine), trial 3 of 15, 41.2 s of 300 s robot time"
+    assert job.wall_s_left(101.2, job.wall_start_s + 10.0) == pytest.approx((300 - 41.2) * 10.0 / 41.2)
+    job.request_stop("cancelled")
+    job.request_stop("the node is shutting down")
+    assert job.stop_reason == "cancelled"  # the first reason stays
+    board.release(other)  # not the holder: nothing changes
+    assert board.current is job and not board.wait_idle(0.01)
+    board.release(job)
+    assert board.wait_idle(0.01) and board.take(other) is None
+
+
+def test_bad_requests_are_refused_with_a_reason():
+    for duration in (0.0, -1.0, math.nan, 1e7):
+        with pytest.raises(RequestError):
+            check_babble(duration)
+    assert check_refine(2, 0.0, 20.0) == (2, 20.0)  # 0 s: the configured trial duration
+    for trials, duration, why in ((0, 2.0, ">= 1"), (100000, 2.0, "absurd"), (1, -1.0, "> 0"), (1, math.nan, "> 0")):
+        with pytest.raises(RequestError, match=re.escape(why)):
+            check_refine(trials, duration, 20.0)
