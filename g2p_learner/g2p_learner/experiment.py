@@ -72,6 +72,7 @@ class ExperimentSettings:
     clock_mode: str = "lockstep"
     timeout_factor: float = 4.0
     markers: bool = True  # run the visualizer and record /quad/markers
+    preset: str = "default"  # the learner's preset (g2p_learner.presets): paper or default
 
     def validate(self) -> None:
         if not (math.isfinite(self.babble_s) and 0 < self.babble_s <= 3600):
@@ -88,6 +89,10 @@ class ExperimentSettings:
             raise ExperimentError(f"clock_mode must be one of {', '.join(CLOCK_MODES)}, got {self.clock_mode!r}")
         if not (math.isfinite(self.timeout_factor) and self.timeout_factor > 0):
             raise ExperimentError(f"timeout_factor must be > 0, got {self.timeout_factor}")
+        from g2p_learner.presets import PRESET_NAMES
+
+        if self.preset not in PRESET_NAMES:
+            raise ExperimentError(f"preset must be one of {', '.join(PRESET_NAMES)}, got {self.preset!r}")
 
 
 @dataclass(frozen=True)

@@ -29,6 +29,7 @@ Options (each also an environment variable; defaults from config/experiment.yaml
   --trial-s S        seconds per refinement trial, robot time       (G2P_TRIAL_S)
   --seed N           seed of the plant, babbling and maps           (G2P_SEED)
   --task KIND        trot or orbit                                  (G2P_TASK)
+  --preset NAME      the learner's preset: paper or default         (G2P_PRESET)
   --realtime         run the simulation paced by the wall clock instead of lockstep
   --out DIR          results folder; must not exist or be empty     (G2P_OUT)
                      default: results/<UTC time stamp>/ in the repository
@@ -49,13 +50,13 @@ g2p_exp_parse_args() {
   G2P_EXTRA_ARGS=()
   local v
   # Environment variables first, flags override them.
-  for v in BABBLE_S TRIALS TRIAL_S SEED TASK TIMEOUT_FACTOR CLOCK_MODE MARKERS; do
+  for v in BABBLE_S TRIALS TRIAL_S SEED TASK PRESET TIMEOUT_FACTOR CLOCK_MODE MARKERS; do
     local name="G2P_$v"
     if [ -n "${!name:-}" ]; then G2P_SETS+=("$(tr '[:upper:]' '[:lower:]' <<<"$v")=${!name}"); fi
   done
   while [ $# -gt 0 ]; do
     case $1 in
-      --babble-s|--trials|--trial-s|--seed|--task|--timeout-factor)
+      --babble-s|--trials|--trial-s|--seed|--task|--preset|--timeout-factor)
         [ $# -ge 2 ] || g2p_die "$1 needs a value (see --help)"
         local key=${1#--}; key=${key//-/_}
         G2P_SETS+=("$key=$2"); shift 2 ;;
@@ -111,7 +112,7 @@ g2p_exp_prepare() {
     echo "ros2: $(command -v ros2)"
     printf '%s\n' "$settings" | sed 's/^G2P_\([A-Z_]*\)=/\L\1\E: /'
   } >"$G2P_OUT/run.yaml"
-  g2p_say "$kind: ${G2P_BABBLE_S} s of babbling, ${G2P_TRIALS} refinement trials of ${G2P_TRIAL_S} s, task $G2P_TASK, $G2P_CLOCK_MODE, seed $G2P_SEED"
+  g2p_say "$kind: ${G2P_BABBLE_S} s of babbling, ${G2P_TRIALS} refinement trials of ${G2P_TRIAL_S} s, task $G2P_TASK, preset $G2P_PRESET, $G2P_CLOCK_MODE, seed $G2P_SEED"
   g2p_say "results folder $G2P_OUT (ROS_DOMAIN_ID=$ROS_DOMAIN_ID; node logs in logs/)"
 }
 
@@ -156,7 +157,8 @@ g2p_exp_start_graph() {
   for o in "${learner_overrides[@]}"; do lp+=(-p "$o"); done
   mapfile -t pf < <(_g2p_params_file learner)
   g2p_start learner ros2 run g2p_learner learner --ros-args "${pf[@]}" "${sim[@]}" \
-    -p "seed:=$G2P_SEED" -p "trial_duration:=$G2P_TRIAL_S" -p "checkpoint_dir:=$G2P_OUT/maps" "${lp[@]}"
+    -p "preset:=$G2P_PRESET" -p "seed:=$G2P_SEED" -p "trial_duration:=$G2P_TRIAL_S" \
+    -p "checkpoint_dir:=$G2P_OUT/maps" "${lp[@]}"
   local started="recorder, sim_driver, trajectory_generator, tension_controller, learner"
   if [ "$G2P_MARKERS" = True ]; then
     mapfile -t pf < <(_g2p_params_file visualizer)
