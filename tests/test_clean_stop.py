@@ -116,3 +116,16 @@ def test_the_standalone_daq_server_stops_cleanly(procs, signum):
     time.sleep(0.3)
     _stop_cleanly(procs, daq, signum, "daq_server (standalone)")
     assert "motors at zero" in procs.output(daq)
+
+
+@pytest.mark.parametrize("signum", SIGNALS, ids=SIGNAL_IDS)
+def test_the_single_process_stack_stops_cleanly_while_it_ticks(procs, signum):
+    """g2p_stack in lockstep ticks without a pause, so its executor's slices never run out on
+    their own: the stop signal must end the slice under way."""
+    config = Path(__file__).resolve().parents[1] / "config"
+    params = [a for n in ("sim_driver", "trajectory_generator", "tension_controller", "learner")
+              for a in ("--params-file", str(config / f"{n}.yaml"))]
+    stack = procs.start(_module("g2p_learner.stack_node", "--ros-args", *params), name="g2p_stack")
+    _wait_output(procs, stack, "task 'trot'", timeout_s=120)
+    time.sleep(1.0)  # ticking in lockstep
+    _stop_cleanly(procs, stack, signum, "g2p_stack")

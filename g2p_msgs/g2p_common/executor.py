@@ -30,6 +30,7 @@ class SlicedEventsExecutor:
     def __init__(self, slice_s: float = 0.1) -> None:
         self._executor = EventsExecutor()
         self._slice_s = slice_s
+        self._slice: Future | None = None
 
     def add_node(self, node: Node) -> None:
         self._executor.add_node(node)
@@ -46,15 +47,26 @@ class SlicedEventsExecutor:
         Raises:
             ExternalShutdownException: if the context was shut down under a callback.
         """
+        # A new future each slice: the executor adds a done-callback to it and never removes it.
+        # wake() completes it, which ends the slice at once.
+        self._slice = Future()
         try:
-            # A new future each slice: the executor adds a done-callback to it and never removes it.
             self._executor.spin_until_future_complete(
-                Future(), timeout_sec=self._slice_s if timeout_sec is None else timeout_sec)
+                self._slice, timeout_sec=self._slice_s if timeout_sec is None else timeout_sec)
         except _rclpy.RCLError:
             # A callback that ran while another thread shut the context down: stop, do not crash.
             if self._context.ok():
                 raise
             raise ExternalShutdownException() from None
+
+    def wake(self) -> None:
+        """End the slice under way now (from a signal handler or a callback of this thread).
+
+        While callbacks keep coming (a lockstep graph ticks without pause) the C++ loop does not
+        return at the end of its slice; it does return once the slice's future is done.
+        """
+        if self._slice is not None and not self._slice.done():
+            self._slice.set_result(None)
 
     def shutdown(self) -> None:
         self._executor.shutdown()

@@ -42,6 +42,7 @@ class StopSignals:
         self.stop = threading.Event()
         self.starting = True
         self.signal_name: str | None = None
+        self.wake: Callable[[], None] | None = None
         self._previous: dict[int, object] = {}
 
     def install(self) -> None:
@@ -61,6 +62,8 @@ class StopSignals:
         self.signal_name = signal.Signals(signum).name
         if self.starting or again:
             raise KeyboardInterrupt
+        if self.wake is not None:
+            self.wake()  # an executor whose slice does not end while callbacks keep coming
 
 
 def run_node(
@@ -112,6 +115,7 @@ def run_nodes(
             prepare(started)
         for node in started:
             executor.add_node(node)
+        signals.wake = getattr(executor, "wake", None)
         signals.starting = False
         while context.ok() and not signals.stop.is_set():
             executor.spin_once(timeout_sec=_SLICE_S)
