@@ -249,21 +249,21 @@ def test_offline_phases_match_a_live_session_tick_for_tick(tmp_path):
 
 
 def test_a_bag_from_before_a_parameter_existed_is_trained_as_its_learner_did():
-    from g2p_learner.offline_train import ADDED_LATER, ParamEvent, Recording, train
+    from g2p_learner.offline_train import PARAMETERS_WITH_OLD_DEFAULTS, ParamEvent, Recording, train
     from g2p_learner.session import LearnerConfig
 
-    base = LearnerConfig(babble_prior=0.6)  # stop 25's default beside this stop's babble_decay
+    base = LearnerConfig(babble_prior=0.6)  # a non-zero prior beside the default babble_decay
 
     def decays(params, overrides=None):
         lines = []
         session, _ = train(Recording([], params, []), base, overrides or {}, log=lines.append)
         return (session.config.babble_prior, session.config.babble_decay), lines
 
-    assert ADDED_LATER == {"babble_prior": 0.0, "babble_decay": 0.0}
+    assert PARAMETERS_WITH_OLD_DEFAULTS == {"babble_prior": 0.0, "babble_decay": 0.0}
     assert LearnerConfig().babble_decay != 0.0
     value, lines = decays([ParamEvent(0, {"seed": 3, "kp": 400.0})])  # declared, before both existed
     assert value == (0.0, 0.0) and any("babble_prior" in line and "babble_decay" in line for line in lines)
-    assert decays([ParamEvent(0, {"seed": 3, "babble_prior": 0.6})])[0] == (0.6, 0.0)  # a stop-25 bag
+    assert decays([ParamEvent(0, {"seed": 3, "babble_prior": 0.6})])[0] == (0.6, 0.0)  # prior, no decay
     assert decays([ParamEvent(0, {"seed": 3, "babble_prior": 0.0, "babble_decay": 900.0})])[0] == (0.0, 900.0)
     assert decays([])[0] == (0.6, base.babble_decay)  # no settings in the bag: the base
     assert decays([ParamEvent(0, {"seed": 3})], {"babble_decay": 300.0})[0] == (0.0, 300.0)  # -p still wins

@@ -95,7 +95,7 @@ def test_babble_and_refine_through_the_hardware_bridge_in_real_time(procs, tmp_p
     beats trial 1, which runs the maps trained on babbling alone. At load average 6-10 the
     DAQ side counted 20-38 % of ticks whose command came late (and watchdog trips): not a
     real-time run; learning then failed too (32/34/43 deg), and the test reports it as an
-    expected failure naming the share, rather than a pass. The 3x gain of the issue
+    expected failure naming the share, rather than a pass. The 3x gain sought
     is measured by bench/bench_hw_curriculum.py with the full curriculum, not here.
     """
     graph = HilGraph(REPO, free_tcp_endpoint(), free_tcp_endpoint(), seed=2,

@@ -340,7 +340,7 @@ def test_nearest_nonnegative_is_the_constrained_optimum():
 
 def test_nearest_nonnegative_keeps_more_of_the_torques_than_clipping_where_co_contraction_is_mixed():
     # A leg whose tendons' no-acceleration direction is (1, -1, 2): no lift along it clears two
-    # negative tensions at once, so stop 28's lift left such answers to the clip.
+    # negative tensions at once, so the earlier lift left such answers to the clip.
     a_mat = 400.0 * np.array([[1.0, 1.0, 0.0], [0.0, 2.0, 1.0]])
     assert np.allclose(a_mat @ [1.0, -1.0, 2.0], 0.0)
     slopes = np.linalg.pinv(a_mat)

@@ -1,4 +1,4 @@
-"""The interface contract's messages and services: they import, have the contract's fields and
+"""The interface's messages and services: they import, have the documented fields and
 constants, and survive a round trip through rclpy.serialization with every field set."""
 from __future__ import annotations
 
@@ -82,7 +82,7 @@ def test_contract_message_fields_and_round_trip(name):
     cls = _load(name)
     fields = cls.get_fields_and_field_types()
     missing = [f for f in CONTRACT_MESSAGES[name] if f not in fields]
-    assert not missing, f"{name} lacks the contract's fields {missing}"
+    assert not missing, f"{name} lacks the fields {missing} of docs/interfaces.md"
     msg = _filled(cls())
     assert msg != cls(), "the sample must differ from the default message"
     back = deserialize_message(serialize_message(msg), cls)

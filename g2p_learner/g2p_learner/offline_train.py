@@ -10,7 +10,7 @@ must hold ``/quad/joint_states`` and ``/quad/activation``, and for refinement tr
 a run of ticks answered in mode BABBLE is a babbling run, a run in mode REFINE with one trial
 number a trial; each tick's measured angles are the joint state with the tick's stamp. Each
 phase becomes exactly the record the live learner kept (tick times from the stamps, angles in
-the contract order, the activations it sent, the desired angles of trials) and goes through
+the joint order of ``g2p_common.names``, the activations it sent, the desired angles of trials) and goes through
 the live learner's own code, :class:`g2p_learner.session.LearnerSession` (``recorded_phase``
 logs the ticks as its ``tick`` does, then ``finish_babble`` and ``finish_trial`` append to the
 data set, fit the scaler on babbling, train or retrain warm-started), in the same order.
@@ -20,9 +20,9 @@ checkpoint.
 Settings: the learner's defaults, then ``--params-file`` (a ROS parameter file of the
 learner), then the values the learner node declared and changed on ``/parameter_events`` as
 recorded in the bag (changes apply from the next phase, as live), then ``-p`` (always
-wins). A bag whose learner declared its parameters but not one added since (``ADDED_LATER``)
-is trained with the value that learner had in effect (``babble_prior`` 0 before stop 25,
-``babble_decay`` 0 before stop 26). A
+wins). A bag whose learner declared its parameters but not one of
+``PARAMETERS_WITH_OLD_DEFAULTS`` is trained with the value such a learner had in effect
+(``babble_prior`` 0 and ``babble_decay`` 0 for learners that did not declare them). A
 phase the live learner did not complete (no trial result, or the bag ends inside it) is
 skipped, as the live learner discards it. With ``--resume`` the maps and data set of a
 checkpoint are continued; phases already in it (same kind and first tick) are skipped.
@@ -59,9 +59,10 @@ TOPIC_ACTIVATION = "/quad/activation"
 TOPIC_DESIRED = "/g2p/desired"
 TOPIC_RESULT = "/g2p/trial_result"
 TOPIC_PARAMS = "/parameter_events"
-# Learner parameters added after recordings existed, with the value that gives a recording which
-# does not declare them (its learner did not have them) the maps its learner trained.
-ADDED_LATER = {"babble_prior": 0.0, "babble_decay": 0.0}
+# Learner settings a bag's learner may not have declared, with the value such an older learner had
+# in effect: a recording that does not declare one is trained with it, giving the maps its learner
+# trained.
+PARAMETERS_WITH_OLD_DEFAULTS = {"babble_prior": 0.0, "babble_decay": 0.0}
 TOPICS = (TOPIC_JOINTS, TOPIC_ACTIVATION, TOPIC_DESIRED, TOPIC_RESULT, TOPIC_PARAMS)
 NS = 1_000_000_000
 RAD2DEG = 180.0 / math.pi
@@ -420,7 +421,7 @@ def train(recording: Recording, base: LearnerConfig, overrides: dict[str, Any], 
     """
     events = list(recording.params) if use_bag_params else []
     declared = {field_name(name) for ev in events for name in ev.values}
-    older = {name: value for name, value in ADDED_LATER.items() if events and name not in declared}
+    older = {name: value for name, value in PARAMETERS_WITH_OLD_DEFAULTS.items() if events and name not in declared}
     if older:
         said = ", ".join(f"{k}={v}" for k, v in sorted(older.items()))
         log(f"[offline] the bag's learner did not have these settings: training with {said}, as it did")

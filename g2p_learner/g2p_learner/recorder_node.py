@@ -2,8 +2,8 @@
 
     ros2 run g2p_learner recorder --ros-args -p output:=runs/bag1 [-p topics:="[/a, /b]"] [-p all_topics:=true]
 
-The contract's topics (and ``/parameter_events``) are subscribed to at start, with the types
-and QoS the contract fixes (``g2p_common.qos``), as every node of the graph does: the recorder
+The graph's topics (docs/interfaces.md) and ``/parameter_events`` are subscribed to at start,
+with the types and QoS docs/interfaces.md gives them (``g2p_common.qos``), as every node of the graph does: the recorder
 is then matched with a publisher as early as they are and records from the first tick, even
 in lockstep, where the graph does not wait for it. Any other selected topic is found as
 ``ros2 bag record`` finds it: the graph is polled every ``discovery_period`` s and the topic
@@ -72,7 +72,7 @@ CONTRACT_TOPICS = (
     "/trajectory/cycle", "/g2p/desired", "/g2p/trial_result", "/clock",
 )
 DEFAULT_TOPICS = (*CONTRACT_TOPICS, "/parameter_events")
-"""The contract's topics, plus /parameter_events (run-time plant changes, for the report)."""
+"""The graph's topics (docs/interfaces.md), plus /parameter_events (run-time plant changes, for the report)."""
 
 _PARAMETER_EVENTS_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                                    durability=DurabilityPolicy.VOLATILE)
@@ -87,7 +87,7 @@ CONTRACT_QOS: dict[str, tuple[str, QoSProfile]] = {
     "/clock": ("rosgraph_msgs/msg/Clock", qos.CONTROL),
     "/parameter_events": ("rcl_interfaces/msg/ParameterEvent", _PARAMETER_EVENTS_QOS),
 }
-"""Type and QoS of the topics the recorder subscribes to at start (the contract fixes them)."""
+"""Type and QoS of the topics the recorder subscribes to at start (as docs/interfaces.md gives them)."""
 
 
 @dataclass(frozen=True)
@@ -255,7 +255,7 @@ class RecorderNode(Node):
                 if known.type_name not in types and name not in self._refused:
                     self._refused.add(name)
                     self.get_logger().warning(f"{name} is published as {', '.join(types)}; recording it as "
-                                              f"{known.type_name} (the contract's type) only")
+                                              f"{known.type_name} (its type in docs/interfaces.md) only")
                 continue
             if name in self._refused or not self._wanted(name):
                 continue
@@ -279,7 +279,7 @@ class RecorderNode(Node):
         self._create(name, type_name, reliable, latched, publishers)
 
     def _subscribe_contract(self, name: str) -> None:
-        """Subscribe at start to a topic of the contract, with the contract's type and QoS.
+        """Subscribe at start to one of the graph's topics, with its type and QoS (docs/interfaces.md).
 
         The graph's nodes do the same, so the recorder is matched with a publisher as early
         as they are, and records from the first tick even in lockstep (where the graph does

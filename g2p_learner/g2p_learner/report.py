@@ -228,7 +228,7 @@ def _iter_messages(files: Sequence[Path], topics: Sequence[str], warnings: list[
 
 
 def _joint_order(names: Sequence[str]) -> np.ndarray | None:
-    """Index array putting a message's joints in the contract's order, or None if it is already."""
+    """Index array putting a message's joints in the joint order (g2p_common.names), or None if it is already."""
     names = list(names)
     if not names or names == list(JOINT_NAMES):
         return None
@@ -236,7 +236,7 @@ def _joint_order(names: Sequence[str]) -> np.ndarray | None:
         return np.array([names.index(j) for j in JOINT_NAMES])
     except ValueError:
         missing = [j for j in JOINT_NAMES if j not in names]
-        raise ReportError(f"joint names {names} lack {missing}; expected the contract's {list(JOINT_NAMES)}") from None
+        raise ReportError(f"joint names {names} lack {missing}; expected the joints {list(JOINT_NAMES)}") from None
 
 
 def read_run(path: Path) -> Run:
@@ -440,7 +440,7 @@ def plant_phases(run: Run) -> tuple[list[PlantPhase], list[int]]:
     Changes made between two trials (every change of a plant parameter seen on
     /parameter_events after the k-th trial result and before the next trial) start a new
     phase. The starting values are the declarations if the bag holds them, else the
-    contract's defaults.
+    documented defaults (docs/interfaces.md).
 
     Returns:
         (phases, phase index of each trial in run.trials).

@@ -58,7 +58,7 @@ BABBLING_ACTION, REFINEMENT_ACTION = "/g2p/babbling", "/g2p/refinement"
 BABBLE_SERVICE, REFINE_SERVICE, RESET_SERVICE = "/g2p/babble", "/g2p/refine", "/quad/reset"
 
 PLANT_PARAMETERS = ("mass_scale", "damping_scale", "friction_scale", "motor_strength", "command_delay")
-"""sim_driver parameters :meth:`Commander.set_plant` sets (the contract's plant changes)."""
+"""sim_driver parameters :meth:`Commander.set_plant` sets (the run-time plant changes of docs/interfaces.md)."""
 TASK_PARAMETERS = ("task", "period", "amplitude", "offset", "phase_lag", "features")
 """trajectory_generator parameters :meth:`Commander.set_task` sets."""
 

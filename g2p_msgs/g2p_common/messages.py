@@ -29,7 +29,7 @@ def _doubles(values: np.ndarray) -> array.array:
 
 
 def joint_state_msg(state: RobotState, stamp: Time, frame_id: str = "") -> JointState:
-    """``sensor_msgs/JointState`` of the eight joints in the contract's order.
+    """``sensor_msgs/JointState`` of the eight joints in the joint order (g2p_common.names).
 
     Args:
         state: the sample (position rad, velocity rad/s, effort N m; NaN effort where unknown).

@@ -1,8 +1,8 @@
 """The one interface behind which the simulated and the real robot sit.
 
 The ROS-side driver node (``sim_driver`` or ``hw_bridge``) owns a :class:`RobotBackend`;
-nothing above the driver can tell which one runs. All arrays follow the contract's orders
-(see :mod:`g2p_common.names`).
+nothing above the driver can tell which one runs. All arrays follow the joint and tendon orders
+of :mod:`g2p_common.names`.
 """
 from __future__ import annotations
 

@@ -1,3 +1,3 @@
-# Amplifier input voltage (V) of each of the 12 motors, in the tendon order of the contract.
+# Amplifier input voltage (V) of each of the 12 motors, in the tendon order (g2p_common.names).
 std_msgs/Header header
 float64[] voltage

@@ -4,8 +4,8 @@
 
 ``counts_per_rev`` is the decoded resolution (2048 pulses/rev with x4 decoding = 8192),
 ``zero_offset_counts`` the count at the joint's zero (leg hanging straight down) and
-``direction`` +1 or -1 so that positive is flexion on every joint (the contract's sign
-convention). The DAQ side (for its joint-range trip) and the bridge (for the angles it
+``direction`` +1 or -1 so that positive is flexion on every joint (the sign
+convention of every joint angle in the graph). The DAQ side (for its joint-range trip) and the bridge (for the angles it
 publishes) must use the same calibration; both compute :meth:`EncoderCalibration.fingerprint`
 and the bridge reports a mismatch.
 """

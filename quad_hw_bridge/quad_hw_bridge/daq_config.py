@@ -6,7 +6,7 @@ params file sets them (``--ros-args --params-file config/daq_nidaqmx.yaml``). Wi
 ``ros__parameters`` block and ``--set name=value`` options override single fields, so one
 file serves both. Fields are flat (scalars and arrays) because ROS parameters are.
 
-Per-joint arrays follow the contract's joint order (8), per-motor arrays the tendon order (12).
+Per-joint arrays follow the joint order of g2p_common.names (8), per-motor arrays the tendon order (12).
 """
 from __future__ import annotations
 

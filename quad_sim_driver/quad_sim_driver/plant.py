@@ -51,7 +51,7 @@ VOLTAGE_RANGE_V: tuple[float, float] = DIMENSIONS.voltage_range_v
 NEWTON_PER_VOLT = DIMENSIONS.newton_per_volt
 """Cable force per amplifier volt of a motor at strength 1 (N/V): 0.2 A/V * 0.026 N m/A / 5 mm."""
 MAX_TENSION_N = 10.0
-"""Maximal tendon tension of the contract (activation 1.0)."""
+"""Maximal tendon tension (N), reached at activation 1.0 on ``/quad/activation``."""
 
 
 class PhysicsError(RuntimeError):
@@ -168,7 +168,7 @@ class QuadPlant(RobotBackend):
             [m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, f"{n}_tension")] for n in TENDON_NAMES]
         )
         if np.any(self._tendon_id < 0) or np.any(self._actuator_id < 0):
-            raise ValueError(f"model {path} lacks tendons/actuators named as in the contract")
+            raise ValueError(f"model {path} lacks tendons/actuators named as in g2p_common.names")
         leg_bodies = [m.body(f"{leg}_{seg}").id for leg in ("fl", "fr", "hl", "hr") for seg in ("thigh", "shank")]
         self._leg_bodies = np.array(leg_bodies)
         # Nominal values that the plant-change factors scale.

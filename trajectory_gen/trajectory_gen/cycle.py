@@ -8,7 +8,7 @@ how the task was made:
     sampler = CycleSampler.from_msg(msg)            # or from_msg_arrays(times, q, qd, qdd)
     q, qd, qdd = sampler.sample(t_s)                # any t_s; periodic with sampler.period_s
 
-What the generator publishes (and this module expects): joint_names in the contract's order
+What the generator publishes (and this module expects): joint_names in the joint order (g2p_common.names)
 (other orders are reordered, missing or extra names refused); points with positions,
 velocities and accelerations (8 each) at time_from_start t_k = k * period / n, k = 0..n-1, so
 the first point is at 0 and the last at period - period / n. The period is not a field of the
@@ -50,7 +50,7 @@ class CycleArrays:
 
 
 def arrays_from_msg(msg: Any) -> CycleArrays:
-    """Read a ``trajectory_msgs/JointTrajectory`` cycle into arrays in the contract's joint order.
+    """Read a ``trajectory_msgs/JointTrajectory`` cycle into arrays in the joint order (g2p_common.names).
 
     Args:
         msg: the message (any object with the JointTrajectory fields).
@@ -59,7 +59,7 @@ def arrays_from_msg(msg: Any) -> CycleArrays:
         The cycle's arrays.
 
     Raises:
-        CycleError: if joint names do not match the contract's eight joints, or a point lacks
+        CycleError: if joint names do not match the eight joints of g2p_common.names, or a point lacks
             positions, velocities or accelerations of the right length.
     """
     names = list(msg.joint_names)

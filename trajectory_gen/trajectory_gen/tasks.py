@@ -6,7 +6,7 @@ task built here, and the learner may build the same task in-process.
 Every task is periodic with period ``period_s``. Each leg follows the same closed curve in its
 (hip, knee) plane; the diagonal pairs of :data:`g2p_common.names.TROT_PAIRS` move in step and
 the second pair runs half a cycle behind the first. Angles are in radians, positive = flexion
-(the contract's convention, the same for all legs).
+(the convention of every joint angle in the graph, the same for all legs).
 
 ``trot``
     hip(t)  = offset[0] + amplitude[0] * sin(w t + phi)
@@ -81,7 +81,7 @@ class JointLimits:
         return np.array([self.hip_rad, self.knee_rad], dtype=np.float64)
 
     def joint_range(self) -> np.ndarray:
-        """(8, 2) array of (low, high) per joint, in the contract's joint order."""
+        """(8, 2) array of (low, high) per joint, in the joint order (g2p_common.names)."""
         return np.tile(self.as_array(), (len(LEGS), 1))
 
 
@@ -94,7 +94,7 @@ class Cycle:
         period_s: the period (s).
         times_s: (n,) sample times in [0, period_s), the first 0.
         q, qd, qdd: (n, 8) joint angles (rad), velocities (rad/s), accelerations (rad/s^2),
-            columns in the contract's joint order.
+            columns in the joint order (g2p_common.names).
     """
 
     kind: str

@@ -1,13 +1,13 @@
 """The ``trajectory_generator`` node: publishes one cycle of the current task, latched.
 
-Parameters (the contract's first, then the ones added beside it):
+Parameters (those of docs/interfaces.md first, then the node's own):
     task (string, ``trot`` | ``orbit``), period (s), amplitude ([hip, knee] rad),
     offset ([hip, knee] rad), phase_lag (rad, knee behind hip), features (10, orbit only);
     points_per_cycle (int, >= 200), hip_limits and knee_limits ([low, high] rad, the
     robot's hard stops by default). All but the limits can be set at run time.
 
 Topic: ``/trajectory/cycle`` (``trajectory_msgs/JointTrajectory``, QoS g2p_common.qos.LATCHED):
-joint_names in the contract's order; ``points_per_cycle`` points at t_k = k period / n,
+joint_names in the joint order (g2p_common.names); ``points_per_cycle`` points at t_k = k period / n,
 k = 0..n-1, with positions, velocities and accelerations; ``header.frame_id`` = the task kind;
 ``header.stamp`` = when the cycle was made. Republished after every accepted parameter change.
 A change that makes the task malformed or leave the joint ranges is refused with the reason
