@@ -290,8 +290,9 @@ class Commander:
                     self.feedback = feedback_from_msg(msg)
                     if on_feedback is not None:
                         on_feedback(self.feedback)
-                    continue
-                if done.done():
+                # The deadline and the server are checked on every turn: feedback that keeps
+                # coming must not starve them. The job ends once its feedback is all handed on.
+                if done.done() and feedback.empty():
                     break
                 now = time.monotonic()
                 if deadline is not None and now > deadline:
