@@ -235,7 +235,11 @@ def test_markers_of_a_lockstep_run_decode_in_rosbags_and_are_fk_of_the_angles(pr
     assert len(markers) >= 60 and counts["/quad/markers"] == len(markers)
     stamps = [stamp_to_ns(m.markers[0].header.stamp) for m in markers]
     period_ns = (stamps[-1] - stamps[0]) / (len(stamps) - 1)
-    assert 1e9 / 30 <= period_ns < 1.1e9 / 30, "30 Hz of robot time (a few lost on a loaded machine)"
+    # On a grid of 30 Hz of robot time the stamps fall on 10 ms ticks: the span of the markers
+    # recorded may be a tick short of a whole number of grid periods.
+    tick_ns = 10_000_000
+    assert 1e9 / 30 - tick_ns / (len(stamps) - 1) <= period_ns < 1.1e9 / 30, \
+        "30 Hz of robot time (a few lost on a loaded machine)"
     assert np.diff(stamps).min() >= 1e9 / 30 - 10_000_000, "never two within a sample period less a tick"
     worst = 0.0
     for m in markers:
