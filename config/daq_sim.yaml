@@ -26,7 +26,7 @@ daq_server:
     joint_range_high: [1.05, 1.95, 1.05, 1.95, 1.05, 1.95, 1.05, 1.95]
     # Simulated plant and emulated network.
     seed: 0
-    physics_dt: 0.002      # s, the packaged model's step (PlantConfig.physics_dt_s)
+    physics_dt: 0.001      # s (1 ms over the graph: docs/results.md, "Physics step over the graph")
     command_delay: 0.0
     mass_scale: 1.0
     damping_scale: 1.0

@@ -8,7 +8,7 @@ sim_driver:
     seed: 0
     clock_mode: lockstep       # lockstep (as fast as the graph answers) | realtime (wall clock)
     control_rate: 100.0        # Hz of sim time: one joint state / tendon state / clock per tick
-    physics_rate: 500.0        # Hz of sim time, a whole multiple of control_rate (the model's 2 ms step)
+    physics_rate: 1000.0       # Hz of sim time, a whole multiple of control_rate (1 ms over the graph: docs/results.md, "Physics step over the graph")
     lockstep_timeout: 0.5      # wall s to wait for a tick's command before holding the last one
     watchdog_timeout: 0.1      # sim s without a good command -> all motors 0 V
     mass_scale: 1.0            # leg segment masses and inertias
