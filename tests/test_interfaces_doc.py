@@ -7,11 +7,11 @@ tension_controller, learner, visualizer); the test asks the ROS graph what they 
 from __future__ import annotations
 
 import re
-import sys
 import time
 
 import pytest
 from conftest import REPO
+from learn_graph import DRIVER, LEARNER, PY, TENSION, TRAJ
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import DescribeParameters
 from rclpy.action import get_action_names_and_types
@@ -20,16 +20,11 @@ from rosnode import TestNode
 pytestmark = pytest.mark.ros
 
 DOC = REPO / "docs" / "interfaces.md"
-PY = sys.executable
 NODES = {
-    "sim_driver": [PY, "-m", "quad_sim_driver.sim_driver_node", "--ros-args", "--params-file",
-                   str(REPO / "config" / "sim_driver.yaml")],
-    "trajectory_generator": [PY, "-m", "trajectory_gen.trajectory_node", "--ros-args", "--params-file",
-                             str(REPO / "config" / "trajectory_generator.yaml"), "-p", "use_sim_time:=true"],
-    "tension_controller": [PY, "-m", "quad_hw_bridge.tension_controller_node", "--ros-args", "--params-file",
-                           str(REPO / "config" / "tension_controller.yaml"), "-p", "use_sim_time:=true"],
-    "learner": [PY, "-m", "g2p_learner.learner_node", "--ros-args", "--params-file",
-                str(REPO / "config" / "learner.yaml"), "-p", "use_sim_time:=true"],
+    "sim_driver": DRIVER,
+    "trajectory_generator": TRAJ,
+    "tension_controller": TENSION,
+    "learner": LEARNER,
     "visualizer": [PY, "-m", "g2p_learner.visualizer_node", "--ros-args", "-p", "use_sim_time:=true"],
 }
 # Nodes whose parameters the document lists but that this test does not start (real time or

@@ -2,14 +2,13 @@
 tension_controller and learner, talking over DDS; then bad requests and resuming."""
 from __future__ import annotations
 
-import sys
 import threading
 import time
 
 import numpy as np
 import pytest
-from conftest import REPO, wait_for
-from learn_graph import LIGHT
+from conftest import wait_for
+from learn_graph import DRIVER, LEARNER, LIGHT, TENSION, TRAJ
 from rosnode import TestNode
 from sensor_msgs.msg import JointState
 
@@ -22,15 +21,7 @@ from g2p_msgs.srv import Babble, Refine
 
 pytestmark = pytest.mark.ros
 
-PY = sys.executable
-DRIVER = [PY, "-m", "quad_sim_driver.sim_driver_node", "--ros-args", "--params-file",
-          str(REPO / "config" / "sim_driver.yaml")]
-TRAJ = [PY, "-m", "trajectory_gen.trajectory_node", "--ros-args", "--params-file",
-        str(REPO / "config" / "trajectory_generator.yaml"), "-p", "use_sim_time:=true"]
-TENSION = [PY, "-m", "quad_hw_bridge.tension_controller_node", "--ros-args", "--params-file",
-           str(REPO / "config" / "tension_controller.yaml"), "-p", "use_sim_time:=true"]
-LEARNER = [PY, "-m", "g2p_learner.learner_node", "--ros-args", "--params-file",
-           str(REPO / "config" / "learner.yaml"), "-p", "use_sim_time:=true"]
+
 
 
 def _start_graph(procs, tmp_path, *, seed: int, with_task: bool = True, learner_args=()):
