@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 from mcap.reader import make_reader
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -86,3 +88,15 @@ def read_mcap(path: Path) -> dict[str, list[tuple[str, Any]]]:
         for schema, channel, _message, decoded in reader.iter_decoded_messages():
             out[channel.topic].append((schema.name, decoded))
     return dict(out)
+
+
+def raw_message_count(path: Path) -> int:
+    """Complete message records of an MCAP file, read as a stream up to where it stops."""
+    n = 0
+    try:
+        for rec in StreamReader(str(path), validate_crcs=True).records:
+            if isinstance(rec, Message):
+                n += 1
+    except Exception:  # the stream reader raises at a cut or a corrupt record: count what came before
+        pass
+    return n

@@ -16,12 +16,10 @@ import time
 from pathlib import Path
 
 import pytest
-from bag_helpers import joint_state_cdr, read_mcap, read_rosbags
+from bag_helpers import joint_state_cdr, raw_message_count, read_mcap, read_rosbags
 from builtin_interfaces.msg import Time
 from conftest import wait_for
 from mcap.reader import make_reader
-from mcap.records import Message
-from mcap.stream_reader import StreamReader
 from rosbags.rosbag2 import Reader
 from rosnode import TestNode
 from sensor_msgs.msg import JointState
@@ -33,18 +31,6 @@ from g2p_learner.bag_writer import BagWriter, WriterConfig
 
 T0 = 1_700_000_000_000_000_000
 JS = "/quad/joint_states"
-
-
-def raw_count(path: Path) -> int:
-    """Complete message records in an MCAP file, read as a stream up to where it stops."""
-    n = 0
-    try:
-        for rec in StreamReader(str(path), validate_crcs=True).records:
-            if isinstance(rec, Message):
-                n += 1
-    except Exception:  # the stream reader raises at a cut or a corrupt record: count what came before
-        pass
-    return n
 
 
 def rosbags_fails(folder: Path) -> bool:
@@ -86,7 +72,7 @@ def test_a_truncated_last_record_is_dropped_and_everything_before_it_read_by_eve
     f = bag / "cut_0.mcap"
     data = f.read_bytes()
     f.write_bytes(data[: len(data) - 1500])  # inside the last chunk
-    held = raw_count(f)
+    held = raw_message_count(f)
     assert 0 < held < 400
     assert rosbags_fails(bag)
     report = bag_reindex.reindex(bag)
@@ -115,7 +101,7 @@ def test_a_missing_metadata_file_is_written_again_and_a_leftover_temporary_file_
     bag = unfinished_bag(tmp_path / "nometa", 120)
     (bag / "metadata.yaml").unlink()
     (bag / f".nometa_0.mcap{bag_reindex.TMP_SUFFIX}").write_bytes(b"half a file of a killed reindex")
-    held = raw_count(bag / "nometa_0.mcap")
+    held = raw_message_count(bag / "nometa_0.mcap")
     report = bag_reindex.reindex(bag)
     assert report.metadata_was is None and report.message_count == held == 120
     assert read_rosbags(bag)[1] == {JS: 120}
@@ -133,7 +119,7 @@ def test_a_corrupt_chunk_stops_the_recovery_there_and_the_original_is_kept(tmp_p
     data = bytearray(f.read_bytes())
     data[len(data) // 2] ^= 0xFF  # inside a chunk's compressed records: its CRC fails
     f.write_bytes(bytes(data))
-    held = raw_count(f)
+    held = raw_message_count(f)
     assert held < 400
     report = bag_reindex.reindex(bag)
     backup = bag / f"bad_0.mcap{bag_reindex.BACKUP_SUFFIX}"
@@ -194,7 +180,7 @@ def test_recorder_killed_mid_recording_then_reindexed_reads_whole_in_rosbags(pro
         rec.send_signal(signal.SIGKILL)
         rec.wait(10)
     f = out / "killed_0.mcap"
-    held = raw_count(f)
+    held = raw_message_count(f)
     assert held >= 100, f"only {held} of 400 messages in the file after kill -9 with 0.1 s flushes"
     assert bag_format.read_metadata(out).message_count <= held
     assert rosbags_fails(out), "a file without summary and footer"

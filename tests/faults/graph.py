@@ -15,8 +15,6 @@ from pathlib import Path
 
 import numpy as np
 from conftest import REPO, wait_for
-from mcap.records import Message
-from mcap.stream_reader import StreamReader
 from rosnode import TestNode
 from sensor_msgs.msg import JointState
 
@@ -168,18 +166,6 @@ class Graph:
 
     def stop(self, name: str) -> int:
         return self.procs.stop(self.p[name])
-
-
-def raw_message_count(path: Path) -> int:
-    """Complete message records of an MCAP file, read as a stream up to where it stops."""
-    n = 0
-    try:
-        for rec in StreamReader(str(path), validate_crcs=True).records:
-            if isinstance(rec, Message):
-                n += 1
-    except Exception:  # the stream reader raises at a cut or a corrupt record: count what came before
-        pass
-    return n
 
 
 def wait_ready(probe: Probe, timeout_s: float = 90.0, after_ns: int = 0) -> None:

@@ -28,7 +28,7 @@ import random
 import time
 
 import pytest
-from bag_helpers import read_rosbags
+from bag_helpers import raw_message_count, read_rosbags
 from conftest import wait_for
 from rosnode import TestNode
 from sensor_msgs.msg import JointState
@@ -42,7 +42,6 @@ from faults.graph import (
     Graph,
     Probe,
     call_in_thread,
-    raw_message_count,
     wait_ready,
 )
 from faults.streams import GARBAGE_KINDS, SEED, answers, garbage_stamp_ns, garbage_values, refuse_bad_parameters
