@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Iterable
 from typing import Any
 
@@ -61,14 +62,24 @@ def set_param(tn, node: str, name: str, value: Any, timeout_s: float = 20.0) -> 
     return res.results[0].successful, res.results[0].reason
 
 
-def answers(tn, node: str, name: str = "use_sim_time", timeout_s: float = 20.0) -> bool:
-    """True if the node answers a parameter get within the timeout."""
-    try:
-        res = tn.call(GetParameters, f"{node}/get_parameters", GetParameters.Request(names=[name]),
-                      timeout_s=timeout_s)
-    except TimeoutError:
-        return False
-    return len(res.values) == 1
+def answers(tn, node: str, name: str = "use_sim_time", timeout_s: float = 20.0, attempt_s: float = 5.0) -> bool:
+    """True if the node answers a parameter get within the timeout.
+
+    The get is tried again, with a new client, every ``attempt_s``: after a node was killed and
+    started again under the same name, a long-lived participant's first request to it can go
+    unanswered for good (Fast DDS: ros2/ros2#502; a new process's request is answered at once),
+    which says nothing about whether the node answers.
+    """
+    deadline = time.monotonic() + timeout_s
+    while True:
+        left = deadline - time.monotonic()
+        try:
+            res = tn.call(GetParameters, f"{node}/get_parameters", GetParameters.Request(names=[name]),
+                          timeout_s=max(0.5, min(attempt_s, left)))
+            return len(res.values) == 1
+        except TimeoutError:
+            if left <= attempt_s:
+                return False
 
 
 BAD_PARAMETERS: dict[str, list[tuple[str, Any]]] = {

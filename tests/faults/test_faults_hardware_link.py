@@ -41,12 +41,16 @@ CUT_S = 3.0  # the DAQ link cut lasts this long
 
 
 class Observer:
-    """Listens to the DAQ's state frames in a thread: (sample time, applied volts, session)."""
+    """Listens to the DAQ's state frames in a thread.
+
+    Each frame kept: (sample time, applied volts, session, sequence number, sequence number of
+    the last command the DAQ applied, 0 for none yet in this session).
+    """
 
     def __init__(self, state: str, command: str) -> None:
         self.link = DaqLink(LinkConfig(state, command))
         self.lock = threading.Lock()
-        self.frames: list[tuple[int, np.ndarray, int]] = []
+        self.frames: list[tuple[int, np.ndarray, int, int, int]] = []
         self._run = True
         self._thread = threading.Thread(target=self._loop, daemon=True)
         self._thread.start()
@@ -56,14 +60,14 @@ class Observer:
             for r in self.link.poll(0.05):
                 with self.lock:
                     self.frames.append((r.frame.sample_time_ns, np.array(r.frame.applied_v, dtype=float),
-                                        r.frame.session))
+                                        r.frame.session, r.frame.seq, r.frame.ack_cmd_seq))
 
     def mark(self) -> tuple[int, int]:
         """(index of the next frame, sample time of the last one): where a fault begins."""
         with self.lock:
             return len(self.frames), (self.frames[-1][0] if self.frames else 0)
 
-    def since(self, index: int) -> list[tuple[int, np.ndarray, int]]:
+    def since(self, index: int) -> list[tuple[int, np.ndarray, int, int, int]]:
         with self.lock:
             return self.frames[index:]
 
@@ -208,9 +212,17 @@ def test_hw_bridge_and_daq_under_garbage_kills_and_a_cut_link(procs, faults):
             daq = procs.start(daq_args, name="daq_server_again")
             faults.check("daq_server kill -9", "driven again after a restart",
                          until_driven(tn, index, 60))
-            new = [f for f in obs.since(index)]
-            faults.check("daq_server kill -9", "a new DAQ session starts at zero",
-                         bool(new) and np.all(new[0][1] == 0.0), f"first frame {new[0][1][:3] if new else None}")
+            # The listen-only link may join the new session after the bridge's first commands
+            # (ZeroMQ reconnects in its own time), so the frames it sees are judged by what the
+            # DAQ had received: none applies volts before the session's first command.
+            new = obs.since(index)
+            session = new[-1][2] if new else None
+            early = [f for f in new if f[2] == session and f[4] == 0]
+            early_driven = [f for f in early if not np.all(f[1] == 0.0)]
+            faults.check("daq_server kill -9", "a new DAQ session applies nothing before its first command",
+                         bool(new) and not early_driven,
+                         f"{len(early_driven)} of {len(early)} frames before the first command driven; first frame "
+                         f"seen: seq {new[0][3] if new else None}, {new[0][1][:3] if new else None}")
             with cmdr.lock:
                 joints = list(cmdr.joints)
             # Effort is NaN by the bridge's convention where it is not measured (g2p_common.messages).

@@ -145,6 +145,9 @@ def _after_kill(g: Graph, probe: Probe, tn: TestNode, name: str, fault: str, fau
                      "the learner to resume")
             faults.check(fault, "the learner resumes from its checkpoint", "resumed from" in g.output("learner"),
                          g.output("learner")[-400:])
+            # It answers ticks before the latched cycle reaches it; a call before that is refused ("no task").
+            wait_for(lambda: "task '" in g.output("learner") or g.p["learner"].poll() is not None, 60,
+                     "the resumed learner to receive the task")
         wait_ready(probe, after_ns=probe.now_ns())
 
 
