@@ -1,7 +1,7 @@
 """Sweeps of in-process G2P curricula over seeds, plants, tasks and learner settings, on Ray.
 
     ros2 run g2p_learner sweep SPEC.yaml --out DIR [--address ADDR] [--workers N]
-    ros2 run g2p_learner sweep --report DIR [--by AXIS]
+    ros2 run g2p_learner sweep --report DIR [--by AXIS[,AXIS]] [--table summary|ablation]
     python -m g2p_learner.sweep ...
 
 SPEC (YAML, see :mod:`g2p_learner.sweep_spec` and docs/sweeps.md) names the axes; every cell
@@ -185,7 +185,9 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--retry-failed", action="store_true", help="run again the cells recorded as failed")
     p.add_argument("--no-report", action="store_true", help="do not write the report at the end")
     p.add_argument("--report", metavar="DIR", help="only write the report of the results in DIR")
-    p.add_argument("--by", help="axis the report groups by (default: the SPEC's report.by)")
+    p.add_argument("--by", help="axis the report groups by, or AXIS,AXIS (default: the SPEC's report.by)")
+    p.add_argument("--table", choices=("summary", "ablation"),
+                   help="the report's table (default: the SPEC's report.table)")
     p.add_argument("--threshold-trial", type=int, help="trial the report's threshold looks at")
     p.add_argument("--threshold-deg", type=float, help="RMSE (deg) a cell must meet at that trial")
     p.add_argument("--quiet", action="store_true", help="no progress bar (the per-cell lines stay)")
@@ -205,7 +207,7 @@ def _report(folder: str, args: argparse.Namespace) -> int:
 
     try:
         table = write_report(folder, by=args.by, threshold_trial=args.threshold_trial,
-                             threshold_deg=args.threshold_deg)
+                             threshold_deg=args.threshold_deg, table=args.table)
     except ReportError as exc:
         print(f"sweep --report: {exc}", file=sys.stderr)
         return 1
@@ -229,7 +231,7 @@ def run_sweep(spec: Spec, spec_text: str, out: Path, workers: int | None, addres
     names = spec.axis_names()
     print(f"sweep: {len(all_cells)} cells, {len(all_cells) - len(todo)} already in {out}, {len(todo)} to run",
           file=sys.stderr)
-    columns = []
+    columns = list(spec.names)  # the named axes' columns
     for c in all_cells:
         columns += [n for n in setting_columns(c.settings) if n not in columns]
     results = ResultsFile(out, columns)
@@ -239,7 +241,7 @@ def run_sweep(spec: Spec, spec_text: str, out: Path, workers: int | None, addres
 
     def on_row(cell: Cell, row: dict[str, Any]) -> None:
         rm = row.get("rmse_deg") or []
-        full = {**row, "seed": cell.settings["seed"], "settings": cell.settings, "commit": commit,
+        full = {**cell.names, **row, "seed": cell.settings["seed"], "settings": cell.settings, "commit": commit,
                 "first_rmse_deg": rm[0] if rm else None, "last_rmse_deg": rm[-1] if rm else None}
         results.append(full)
         (out / "logs" / f"{cell.key}.log").write_text((row.get("log") or "") + "\n")

@@ -6,10 +6,12 @@ split into one file per cell), and it opens in any tool without pandas and pyarr
 
 Each row holds the cell's settings twice: one column per setting (``plant.mass_scale``, ...),
 for spreadsheets and ``pandas.read_csv``, and the whole of them as JSON (``settings``), which
-is what the cell's key hashes. Per-trial results are JSON lists: ``rmse_deg`` (mean over the
-joints, trial 1 first), ``joint_rmse_deg`` (8 per trial, in the joint order fl_hip, fl_knee,
-..., hr_knee), ``stuck_legs`` (the legs that needed a stuck-leg recovery in each trial),
-``train_s`` (retraining after each trial).
+is what the cell's key hashes. A named axis (``learner: {paper: ..., default: ...}``) adds a
+column of the value's name (``learner``: ``paper``), written as the cell ran. Per-trial
+results are JSON lists: ``rmse_deg`` (mean over the joints, trial 1 first),
+``joint_rmse_deg`` (8 per trial, in the joint order fl_hip, fl_knee, ..., hr_knee),
+``stuck_legs`` (the legs that needed a stuck-leg recovery in each trial), ``train_s``
+(retraining after each trial).
 """
 from __future__ import annotations
 
@@ -74,7 +76,8 @@ def latest_by_key(rows: Iterable[Mapping[str, Any]]) -> dict[str, Mapping[str, A
 
 
 class ResultsFile:
-    """``DIR/results.csv``, opened for appending with a header that holds ``setting_names``.
+    """``DIR/results.csv``, opened for appending with a header that holds ``setting_names``
+    (the named axes' columns and the settings' ``GROUP.NAME``).
 
     A header without some of these columns (a changed SPEC with a new axis) is widened once,
     by writing the file anew beside the old one and renaming it over.

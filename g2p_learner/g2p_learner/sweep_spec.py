@@ -7,16 +7,25 @@ A SPEC is a YAML mapping (see docs/sweeps.md for every field)::
     plant: {}                             # fixed plant settings (PlantConfig names)
     task: {kind: trot}                    # fixed task settings (make_task arguments)
     learner: {}                           # fixed learner settings (NAME: VALUE, as pipeline --set)
-    axes:                                 # each entry: a list of values to cross
-      plant.mass_scale: [1.0, 1.3]
+    axes:                                 # each entry: the values to cross
+      plant.mass_scale: [1.0, 1.3]        # GROUP.NAME: a list of values
+      learner:                            # GROUP: settings set together, a list or NAME: settings
+        paper: {preset: paper}
+        default: {preset: default}
+      condition:                          # NAME: values over several groups, NAME: {GROUP: settings}
+        plant: {}
+        heavy: {plant: {mass_scale: 1.3}}
+        orbit: {task: {kind: orbit}}
     sampling: grid                        # or {random: 20, seed: 0}
     report: {by: plant.mass_scale, threshold: {trial: 1, rmse_deg: 45}}
 
 Each cell is one seed with one value of every axis. Its settings (explicit values only, the
 curriculum filled in) are hashed to the cell's key, so a second run of a SPEC, or a changed
-SPEC, finds the cells it already has. Names and types are checked here, against the learner's,
-the plant's and the task's own settings; a value those refuse when the cell builds them (a
-plant setting out of its range, a task beyond the joint limits) fails that cell only.
+SPEC, finds the cells it already has. The names of named values are labels (the cell's
+``names``): they are not hashed, so renaming a value keeps its cells. Names and types are
+checked here, against the learner's, the plant's and the task's own settings; a value those
+refuse when the cell builds them (a plant setting out of its range, a task beyond the joint
+limits) fails that cell only.
 """
 from __future__ import annotations
 
@@ -26,12 +35,15 @@ import inspect
 import itertools
 import json
 import math
+import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
+
+from g2p_learner.sweep_results import HEAD, TAIL
 
 GROUPS = ("curriculum", "plant", "task", "learner")
 TOP_KEYS = ("seeds", *GROUPS, "axes", "sampling", "report", "name")
@@ -40,6 +52,9 @@ CURRICULUM_DEFAULTS: dict[str, Any] = {"babble_s": 300.0, "trials": 15, "trial_s
 PLANT_RESERVED = ("seed", "sample_period_s")
 DISTRIBUTIONS = ("uniform", "log_uniform", "int_uniform")
 MAX_CELLS = 1_000_000
+REPORT_TABLES = ("summary", "ablation")
+# A named axis over several groups, or a value's name: letters, digits, _ + - (no dots, no spaces).
+NAME_PATTERN = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_+\-]*")
 
 
 class SpecError(ValueError):
@@ -52,11 +67,13 @@ class Cell:
 
     key: str
     settings: dict[str, Any]  # {"seed", "curriculum", "plant", "task", "learner"}
+    names: dict[str, str] = dataclasses.field(default_factory=dict)  # named axis -> the value's name
 
     def label(self, names: Sequence[str]) -> str:
-        """``seed=1 plant.mass_scale=1.3``: the seed and the given axis values."""
+        """``seed=1 plant.mass_scale=1.3 learner=paper``: the seed and the given axis values."""
         parts = [f"seed={self.settings['seed']}"]
-        parts += [f"{n}={_short(axis_value(self.settings, n))}" for n in names if n != "seed"]
+        parts += [f"{n}={self.names[n] if n in self.names else _short(axis_value(self.settings, n))}"
+                  for n in names if n != "seed"]
         return " ".join(parts)
 
 
@@ -66,14 +83,16 @@ class Spec:
 
     seeds: tuple[int, ...]
     fixed: dict[str, dict[str, Any]]
-    axes: dict[str, list[Any]]
+    axes: dict[str, list[Any]]  # a list of values, or a distribution ({uniform: [low, high]})
     sampling: str
     samples: int
     sample_seed: int
-    report_by: str
+    report_by: tuple[str, ...]
     threshold_trial: int
     threshold_deg: float
     name: str = ""
+    names: dict[str, tuple[str, ...]] = dataclasses.field(default_factory=dict)  # named axis -> value names
+    report_table: str = "summary"
 
     def axis_names(self) -> list[str]:
         """The axes that vary, seed first."""
@@ -283,37 +302,123 @@ def _group(raw: Mapping, name: str) -> dict[str, Any]:
     return dict(value)
 
 
-def _axes(raw: Any, random: bool) -> dict[str, list[Any]]:
-    if raw is None:
-        return {}
-    if not isinstance(raw, Mapping):
-        raise SpecError(f"axes: expected a mapping of GROUP.NAME (or GROUP) to a list of values, got {raw!r}")
-    axes = {}
-    for name, values in raw.items():
-        group, _, setting = str(name).partition(".")
+AXIS_FORMS = ("an axis is GROUP.NAME (a list of values), GROUP (a list of mappings of settings, or "
+              "VALUE_NAME: settings) or a named axis over groups (VALUE_NAME: {GROUP: settings}); "
+              f"GROUP one of {', '.join(GROUPS)}")
+# Names a named axis over groups may not take: the seed, the groups and the results' own columns.
+RESERVED_AXIS_NAMES = frozenset(("seed", *GROUPS, *HEAD, *TAIL, *TOP_KEYS))
+
+
+def _value_name(axis: str, name: Any) -> str:
+    if not isinstance(name, str):
+        raise SpecError(f"axes.{axis}: value names are text, got {name!r} (quote it: '{name}')")
+    if not NAME_PATTERN.fullmatch(name):
+        raise SpecError(f"axes.{axis}: value name {name!r}: use letters, digits, _ + - (no dots or spaces)")
+    return name
+
+
+def _settings_mapping(where: str, value: Any) -> dict[str, Any]:
+    if not isinstance(value, Mapping):
+        raise SpecError(f"{where}: expected a mapping of settings, got {value!r}")
+    for k in value:
+        if not isinstance(k, str):
+            raise SpecError(f"{where}: setting names are text, got {k!r}")
+    return dict(value)
+
+
+def _over_groups(where: str, value: Any) -> dict[str, dict[str, Any]]:
+    """A value of a named axis over groups: ``{GROUP: settings}``, each group at most once."""
+    if not isinstance(value, Mapping):
+        raise SpecError(f"{where}: expected a mapping of GROUP: settings, got {value!r}")
+    out = {}
+    for group, settings in value.items():
         if group not in GROUPS:
-            raise SpecError(f"axes.{name}: an axis is GROUP.NAME or GROUP, GROUP one of {', '.join(GROUPS)}")
+            raise SpecError(f"{where}.{group}: not a group; a value sets some of {', '.join(GROUPS)}")
+        out[group] = _settings_mapping(f"{where}.{group}", settings)
+    return out
+
+
+def _distribution(name: str, values: Mapping, random: bool) -> Mapping:
+    (dist, lo_hi), = values.items()
+    if not random:
+        raise SpecError(f"axes.{name}: a distribution ({dist}) needs random sampling")
+    if (not isinstance(lo_hi, list) or len(lo_hi) != 2 or not all(_is_number(v) for v in lo_hi)
+            or lo_hi[0] > lo_hi[1]):
+        raise SpecError(f"axes.{name}: a distribution takes [low, high], got {lo_hi!r}")
+    if dist == "log_uniform" and lo_hi[0] <= 0:
+        raise SpecError(f"axes.{name}: log_uniform needs low > 0")
+    return values
+
+
+def _axis(name: str, values: Any, random: bool) -> tuple[Any, tuple[str, ...] | None]:
+    """One axis checked: its values (or distribution), and the values' names if it has them."""
+    group, dot, setting = name.partition(".")
+    if dot:
+        if group not in GROUPS or not setting:
+            raise SpecError(f"axes.{name}: {AXIS_FORMS}")
         if isinstance(values, Mapping) and len(values) == 1 and next(iter(values)) in DISTRIBUTIONS:
-            if not random:
-                raise SpecError(f"axes.{name}: a distribution ({next(iter(values))}) needs random sampling")
-            lo_hi = next(iter(values.values()))
-            if (not isinstance(lo_hi, list) or len(lo_hi) != 2 or not all(_is_number(v) for v in lo_hi)
-                    or lo_hi[0] > lo_hi[1]):
-                raise SpecError(f"axes.{name}: a distribution takes [low, high], got {lo_hi!r}")
-            if next(iter(values)) == "log_uniform" and lo_hi[0] <= 0:
-                raise SpecError(f"axes.{name}: log_uniform needs low > 0")
-            axes[name] = values
-            continue
+            return _distribution(name, values, random), None
         if not isinstance(values, list) or not values:
             raise SpecError(f"axes.{name}: expected a non-empty list of values, got {values!r}")
-        if not setting:
-            for v in values:
-                if not isinstance(v, Mapping):
-                    raise SpecError(f"axes.{name}: each value of a whole-group axis is a mapping of settings")
-        if len({_canonical(v) for v in values}) != len(values):
+        out, names = list(values), None
+    elif name in GROUPS:
+        if isinstance(values, Mapping) and values:
+            names = tuple(_value_name(name, n) for n in values)
+            out = [_settings_mapping(f"axes.{name}.{n}", v) for n, v in values.items()]
+        elif isinstance(values, list) and values:
+            names = None
+            out = [_settings_mapping(f"axes.{name}: each value of a whole-group axis", v) for v in values]
+        else:
+            raise SpecError(f"axes.{name}: expected a non-empty list of mappings of settings, or "
+                            f"VALUE_NAME: settings, got {values!r}")
+    else:
+        if not NAME_PATTERN.fullmatch(name) or name in RESERVED_AXIS_NAMES:
+            raise SpecError(f"axes.{name}: not a group, and not a name a named axis may take "
+                            f"(letters, digits, _ + -; not {', '.join(sorted(RESERVED_AXIS_NAMES))}); "
+                            f"{AXIS_FORMS}")
+        if not isinstance(values, Mapping) or not values:
+            raise SpecError(f"axes.{name}: not a group, so a named axis over groups: expected "
+                            f"VALUE_NAME: {{GROUP: settings}}, got {values!r}; {AXIS_FORMS}")
+        names = tuple(_value_name(name, n) for n in values)
+        out = [_over_groups(f"axes.{name}.{n}", v) for n, v in values.items()]
+    seen: dict[str, int] = {}
+    for i, v in enumerate(out):
+        c = _canonical(v)
+        if c in seen:
+            if names:
+                raise SpecError(f"axes.{name}: {names[seen[c]]!r} and {names[i]!r} have the same settings")
             raise SpecError(f"axes.{name}: a value is listed twice")
-        axes[name] = list(values)
-    return axes
+        seen[c] = i
+    return out, names
+
+
+def _touches(name: str, values: Any) -> set[str]:
+    """``GROUP.NAME`` of every setting an axis may set."""
+    group, dot, _ = name.partition(".")
+    if dot:
+        return {name}
+    if group in GROUPS:
+        return {f"{group}.{k}" for v in values for k in v}
+    return {f"{g}.{k}" for v in values for g, settings in v.items() for k in settings}
+
+
+def _axes(raw: Any, random: bool) -> tuple[dict[str, Any], dict[str, tuple[str, ...]]]:
+    if raw is None:
+        return {}, {}
+    if not isinstance(raw, Mapping):
+        raise SpecError(f"axes: expected a mapping of axes to their values ({AXIS_FORMS}), got {raw!r}")
+    axes, names, owner = {}, {}, {}
+    for name, values in raw.items():
+        if not isinstance(name, str):
+            raise SpecError(f"axes: an axis name is text, got {name!r}")
+        axes[name], value_names = _axis(name, values, random)
+        if value_names is not None:
+            names[name] = value_names
+        for setting in sorted(_touches(name, axes[name])):
+            if setting in owner:
+                raise SpecError(f"axes.{name}: sets {setting}, which axis {owner[setting]} also sets; keep one")
+            owner[setting] = name
+    return axes, names
 
 
 def _sampling(raw: Any) -> tuple[str, int, int]:
@@ -329,13 +434,28 @@ def _sampling(raw: Any) -> tuple[str, int, int]:
     raise SpecError(f"sampling: expected grid or {{random: COUNT, seed: S}}, got {raw!r}")
 
 
-def _report(raw: Any, axes: Mapping[str, Any], trials: int) -> tuple[str, int, float]:
+def _report_by(raw: Any, axes: Mapping[str, Any]) -> tuple[str, ...]:
+    """``by``: one axis, ``AXIS,AXIS`` or a list of axes."""
+    if raw is None:
+        return (next(iter(axes), "seed"),)
+    parts = raw.split(",") if isinstance(raw, str) else raw
+    if not isinstance(parts, list) or not parts or not all(isinstance(a, str) for a in parts):
+        raise SpecError(f"report.by: expected an axis, AXIS,AXIS or a list of axes, got {raw!r}")
+    by = tuple(a.strip() for a in parts)
+    for a in by:
+        if a != "seed" and a not in axes:
+            raise SpecError(f"report.by: {a!r} is not an axis of this SPEC; axes: {', '.join(['seed', *axes])}")
+    if len(set(by)) != len(by):
+        raise SpecError(f"report.by: an axis is listed twice in {raw!r}")
+    return by
+
+
+def _report(raw: Any, axes: Mapping[str, Any], trials: int) -> tuple[tuple[str, ...], int, float, str]:
     raw = raw or {}
-    if not isinstance(raw, Mapping) or set(raw) - {"by", "threshold"}:
-        raise SpecError(f"report: expected {{by: AXIS, threshold: {{trial: K, rmse_deg: X}}}}, got {raw!r}")
-    by = raw.get("by", next(iter(axes), "seed"))
-    if by != "seed" and by not in axes:
-        raise SpecError(f"report.by: {by!r} is not an axis of this SPEC; axes: {', '.join(['seed', *axes])}")
+    if not isinstance(raw, Mapping) or set(raw) - {"by", "threshold", "table"}:
+        raise SpecError(f"report: expected {{by: AXIS, threshold: {{trial: K, rmse_deg: X}}, "
+                        f"table: {'|'.join(REPORT_TABLES)}}}, got {raw!r}")
+    by = _report_by(raw.get("by"), axes)
     th = raw.get("threshold", {}) or {}
     if not isinstance(th, Mapping) or set(th) - {"trial", "rmse_deg"}:
         raise SpecError(f"report.threshold: expected {{trial: K, rmse_deg: X}}, got {th!r}")
@@ -345,7 +465,10 @@ def _report(raw: Any, axes: Mapping[str, Any], trials: int) -> tuple[str, int, f
         raise SpecError(f"report.threshold.trial: expected a trial number >= 1, got {trial!r}")
     if not _is_number(deg) or deg <= 0:
         raise SpecError(f"report.threshold.rmse_deg: expected a positive number, got {deg!r}")
-    return by, trial, float(deg)
+    table = raw.get("table", "summary")
+    if table not in REPORT_TABLES:
+        raise SpecError(f"report.table: {table!r} is not a table; choose one of {', '.join(REPORT_TABLES)}")
+    return by, trial, float(deg), table
 
 
 def parse_spec(raw: Any) -> Spec:
@@ -364,7 +487,7 @@ def parse_spec(raw: Any) -> Spec:
     seeds = _seeds(raw["seeds"])
     fixed = {g: _group(raw, g) for g in GROUPS}
     sampling, samples, sample_seed = _sampling(raw.get("sampling"))
-    axes = _axes(raw.get("axes"), sampling == "random")
+    axes, names = _axes(raw.get("axes"), sampling == "random")
     for name in axes:
         group, _, setting = name.partition(".")
         if setting and setting in fixed[group]:
@@ -373,7 +496,7 @@ def parse_spec(raw: Any) -> Spec:
     if not isinstance(name, str):
         raise SpecError(f"name: expected text, got {name!r}")
     trials = curriculum(fixed["curriculum"])["trials"]
-    spec = Spec(seeds, fixed, axes, sampling, samples, sample_seed, "seed", trials, 1.5, name)
+    spec = Spec(seeds, fixed, axes, sampling, samples, sample_seed, ("seed",), trials, 1.5, name, names)
     points = list(_points(spec))
     if len(points) * len(seeds) > MAX_CELLS:
         raise SpecError(f"axes: {len(points) * len(seeds)} cells, more than {MAX_CELLS}")
@@ -382,20 +505,21 @@ def parse_spec(raw: Any) -> Spec:
     for axis, values in spec.axes.items():
         if isinstance(values, Mapping):
             continue
-        for v in values:
+        for i, v in enumerate(values):
             try:
                 check_cell_settings(_settings(spec, spec.seeds[0], {axis: v}))
             except SpecError as exc:
-                raise SpecError(f"axes.{axis}: value {v!r}: {exc}") from None
+                where = f"axes.{axis}.{names[axis][i]}" if axis in names else f"axes.{axis}: value {v!r}"
+                raise SpecError(f"{where}: {exc}") from None
     seen = set()
-    for point in points:
+    for point, _ in points:
         s = _settings(spec, spec.seeds[0], point)
         c = _canonical(s)
         if c not in seen:
             seen.add(c)
             check_cell_settings(s)
-    by, trial, deg = _report(raw.get("report"), axes, trials)
-    return dataclasses.replace(spec, report_by=by, threshold_trial=trial, threshold_deg=deg)
+    by, trial, deg, table = _report(raw.get("report"), axes, trials)
+    return dataclasses.replace(spec, report_by=by, threshold_trial=trial, threshold_deg=deg, report_table=table)
 
 
 def load_spec(path: str | Path) -> Spec:
@@ -432,13 +556,17 @@ def _settings(spec: Spec, seed: int, point: Mapping[str, Any]) -> dict[str, Any]
         group, _, setting = axis.partition(".")
         if setting:
             groups[group][setting] = value
-        else:
+        elif group in GROUPS:
             groups[group].update(value)
+        else:  # a named axis over several groups
+            for g, settings in value.items():
+                groups[g].update(settings)
     groups["curriculum"] = curriculum(groups["curriculum"])
     return {"seed": seed, **groups}
 
 
 def _draw(rng: np.random.Generator, values: Any) -> Any:
+    """A value drawn from a distribution, or the index of a value drawn from a list."""
     if isinstance(values, Mapping):
         (dist, (lo, hi)), = values.items()
         if dist == "uniform":
@@ -446,39 +574,48 @@ def _draw(rng: np.random.Generator, values: Any) -> Any:
         if dist == "log_uniform":
             return float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
         return int(rng.integers(int(lo), int(hi) + 1))
-    return values[int(rng.integers(len(values)))]
+    return int(rng.integers(len(values)))
 
 
 def _points(spec: Spec):
-    """The axis values of each cell but the seed: the grid, or the random draws."""
-    names = list(spec.axes)
+    """``(values, names)`` of each cell but the seed: the axis values of the grid or of the random
+    draws, and the names of the named ones."""
+    axes = list(spec.axes)
+
+    def point(picks: Mapping[str, int | Any]) -> tuple[dict[str, Any], dict[str, str]]:
+        values = {n: i if isinstance(spec.axes[n], Mapping) else spec.axes[n][i] for n, i in picks.items()}
+        return values, {n: spec.names[n][picks[n]] for n in axes if n in spec.names}
+
     if spec.sampling == "grid":
-        for combo in itertools.product(*(spec.axes[n] for n in names)):
-            yield dict(zip(names, combo, strict=True))
+        for combo in itertools.product(*(range(len(spec.axes[n])) for n in axes)):
+            yield point(dict(zip(axes, combo, strict=True)))
         return
     rng = np.random.default_rng(spec.sample_seed)
     for _ in range(spec.samples):
-        yield {n: _draw(rng, spec.axes[n]) for n in names}
+        yield point({n: _draw(rng, spec.axes[n]) for n in axes})
 
 
 def cells(spec: Spec) -> list[Cell]:
     """Every cell of the SPEC, each point crossed with every seed (seeds innermost), no duplicates."""
     out, seen = [], set()
-    for point in _points(spec):
+    for point, names in _points(spec):
         for seed in spec.seeds:
             s = _settings(spec, seed, point)
             key = cell_key(s)
             if key not in seen:
                 seen.add(key)
-                out.append(Cell(key, s))
+                out.append(Cell(key, s, names))
     return out
 
 
 def axis_value(settings: Mapping[str, Any], axis: str) -> Any:
-    """The value of ``axis`` (``seed``, ``GROUP.NAME`` or ``GROUP``) in a cell's settings; None if unset."""
+    """The value of ``axis`` (``seed``, ``GROUP.NAME`` or ``GROUP``) in a cell's settings; None if unset
+    (or a named axis over groups, whose values have no place of their own in the settings)."""
     if axis == "seed":
         return settings["seed"]
     group, _, name = axis.partition(".")
+    if group not in GROUPS:
+        return None
     if not name:
         return settings.get(group, {})
     return settings.get(group, {}).get(name)
