@@ -311,7 +311,8 @@ RESERVED_AXIS_NAMES = frozenset(("seed", *GROUPS, *HEAD, *TAIL, *TOP_KEYS))
 
 def _value_name(axis: str, name: Any) -> str:
     if not isinstance(name, str):
-        raise SpecError(f"axes.{axis}: value names are text, got {name!r} (quote it: '{name}')")
+        raise SpecError(f"axes.{axis}: value names are text, got {name!r}; quote the name (YAML reads "
+                        f"yes, no, on, off and numbers as values)")
     if not NAME_PATTERN.fullmatch(name):
         raise SpecError(f"axes.{axis}: value name {name!r}: use letters, digits, _ + - (no dots or spaces)")
     return name
