@@ -25,7 +25,8 @@ first falls below 1 deg (median over seeds; "-" when a seed never gets there). B
     python bench/bench_ablation.py --out results/ablation --address HEAD_IP:6379   # on a Ray cluster
 
 The full bench is 27 rows x 5 conditions x 5 seeds = 675 cells of 10 minutes of robot time
-each; on the 2-core machine that is days: run it on a cluster, or in parts into the same ``--out``.
+each; on the 2-core machine that is many hours: run it on a Ray cluster (docs/sweeps.md), or in
+parts (``--conditions``, ``--rows``, ``--seeds``) into the same ``--out``.
 """
 from __future__ import annotations
 
