@@ -11,14 +11,14 @@ from rosbags.typesys import get_types_from_msg
 
 from g2p_learner import bag_format, msg_defs, playback
 
-CONTRACT_TYPES = (
+GRAPH_MESSAGE_TYPES = (
     "sensor_msgs/msg/JointState", "g2p_msgs/msg/TendonState", "g2p_msgs/msg/Activation",
     "g2p_msgs/msg/MotorCommand", "trajectory_msgs/msg/JointTrajectory", "g2p_msgs/msg/QuadKinematics",
     "g2p_msgs/msg/TrialResult", "rosgraph_msgs/msg/Clock", "rcl_interfaces/msg/ParameterEvent",
 )
 
 
-@pytest.mark.parametrize("type_name", CONTRACT_TYPES)
+@pytest.mark.parametrize("type_name", GRAPH_MESSAGE_TYPES)
 def test_definitions_parse_in_both_outside_readers(type_name):
     text = msg_defs.message_definition(type_name)
     assert generate_dynamic(type_name, text)[type_name] is not None  # mcap-ros2-support

@@ -1,4 +1,4 @@
-"""The recorder and the replay over real DDS: contract topics, outside readers, signals, kill -9, sim time,
+"""The recorder and the replay over real DDS: the graph's topics, outside readers, signals, kill -9, sim time,
 replay timing/rate/clock/selection/loop, bags of another writer, bad input, and the `ros2 bag` fallback."""
 from __future__ import annotations
 
@@ -50,7 +50,7 @@ def _wait_subscribed(pubs, timeout_s: float = 30.0) -> None:
     time.sleep(1.0)
 
 
-def _contract_messages(i: int) -> dict[str, object]:
+def _graph_messages(i: int) -> dict[str, object]:
     js = JointState(name=list(JOINT_NAMES), position=[0.01 * i] * 8, velocity=[0.0] * 8, effort=[0.0] * 8)
     js.header.stamp = _stamp(i)
     ts = TendonState(names=list(TENDON_NAMES), tension=[1.0] * 12, command=[0.5] * 12)
@@ -66,7 +66,7 @@ def _contract_messages(i: int) -> dict[str, object]:
             "/quad/motor_command": cmd, "/g2p/desired": des, "/clock": Clock(clock=_stamp(i))}
 
 
-CONTRACT = {
+GRAPH_TOPICS = {
     "/quad/joint_states": (JointState, qos.CONTROL), "/quad/tendon_state": (TendonState, qos.CONTROL),
     "/quad/activation": (Activation, qos.CONTROL), "/quad/motor_command": (MotorCommand, qos.CONTROL),
     "/g2p/desired": (QuadKinematics, qos.CONTROL), "/clock": (Clock, qos.CONTROL),
@@ -75,10 +75,10 @@ CONTRACT = {
 N = 60
 
 
-def test_recorder_records_every_contract_topic_and_outside_readers_agree(procs, tmp_path):
+def test_recorder_records_every_graph_topic_and_outside_readers_agree(procs, tmp_path):
     out = tmp_path / "run"
     with TestNode("bag_publisher") as tn:
-        pubs = {t: tn.node.create_publisher(cls, t, q) for t, (cls, q) in CONTRACT.items()}
+        pubs = {t: tn.node.create_publisher(cls, t, q) for t, (cls, q) in GRAPH_TOPICS.items()}
         cycle = JointTrajectory(joint_names=list(JOINT_NAMES),
                                 points=[JointTrajectoryPoint(positions=[0.2] * 8)])
         pubs["/trajectory/cycle"].publish(cycle)  # latched, before the recorder exists
@@ -86,24 +86,24 @@ def test_recorder_records_every_contract_topic_and_outside_readers_agree(procs, 
         _wait_subscribed(pubs.values())
         wall_start = time.time_ns()
         for i in range(N):
-            for topic, msg in _contract_messages(i).items():
+            for topic, msg in _graph_messages(i).items():
                 pubs[topic].publish(msg)
             time.sleep(0.004)
         for k in range(3):
             pubs["/g2p/trial_result"].publish(TrialResult(trial=k + 1, kind="trot", rmse=[0.01] * 8))
-        hashes = {t: str(tn.node.get_publishers_info_by_topic(t)[0].topic_type_hash) for t in CONTRACT}
+        hashes = {t: str(tn.node.get_publishers_info_by_topic(t)[0].topic_type_hash) for t in GRAPH_TOPICS}
         time.sleep(1.0)  # let the last messages arrive
         assert procs.stop(rec) == 0, procs.output(rec)
         wall_end = time.time_ns()
 
-    sent = {t: N for t in _contract_messages(0)} | {"/g2p/trial_result": 3, "/trajectory/cycle": 1}
+    sent = {t: N for t in _graph_messages(0)} | {"/g2p/trial_result": 3, "/trajectory/cycle": 1}
     meta = bag_format.read_metadata(out)
     counts = {t.name: t.message_count for t in meta.topics}
     for topic, n in sent.items():
         assert counts[topic] == n, (topic, counts)
         info = meta.topic(topic)
-        assert info.type == msg_defs.normalize_type(CONTRACT[topic][0].__module__.split(".")[0] + "/"
-                                                    + CONTRACT[topic][0].__name__)
+        assert info.type == msg_defs.normalize_type(GRAPH_TOPICS[topic][0].__module__.split(".")[0] + "/"
+                                                    + GRAPH_TOPICS[topic][0].__name__)
         assert info.type_description_hash == hashes[topic] == msg_defs.type_description_hash(info.type)
     assert bag_format.profile_policy(meta.topic("/trajectory/cycle").offered_qos_profiles[0],
                                      "durability") == "transient_local"
@@ -141,7 +141,7 @@ def test_sigterm_closes_the_bag_properly(procs, tmp_path):
         rec = _recorder(procs, out, "topics:=[/quad/joint_states]")
         _wait_subscribed([pub])
         for i in range(20):
-            pub.publish(_contract_messages(i)["/quad/joint_states"])
+            pub.publish(_graph_messages(i)["/quad/joint_states"])
             time.sleep(0.005)
         time.sleep(0.5)
         rec.send_signal(signal.SIGTERM)
@@ -159,7 +159,7 @@ def test_recorder_killed_outright_leaves_a_bag_that_info_and_replay_read(procs, 
         rec = _recorder(procs, out, "topics:=[/quad/joint_states]")
         _wait_subscribed([pub])
         for i in range(600):  # ~3 s at 200 Hz: several chunks at flush_period 0.2 s
-            pub.publish(_contract_messages(i)["/quad/joint_states"])
+            pub.publish(_graph_messages(i)["/quad/joint_states"])
             time.sleep(0.005)
         rec.send_signal(signal.SIGKILL)
         rec.wait(10)
@@ -196,7 +196,7 @@ def test_under_sim_time_log_time_is_the_sim_clock(procs, tmp_path):
         wait_for(lambda: pub.get_subscription_count() > 0 and clock.get_subscription_count() > 0, 30,
                  "the recorder and its clock")
         for i in range(3):  # before any /clock: held, then stamped with the first sim time
-            pub.publish(_contract_messages(i)["/quad/joint_states"])
+            pub.publish(_graph_messages(i)["/quad/joint_states"])
         time.sleep(0.5)
         sim_ns = []
         for k in range(40):
@@ -204,7 +204,7 @@ def test_under_sim_time_log_time_is_the_sim_clock(procs, tmp_path):
             sim_ns.append(t)
             clock.publish(Clock(clock=Time(sec=t // 1_000_000_000, nanosec=t % 1_000_000_000)))
             time.sleep(0.01)
-            pub.publish(_contract_messages(3 + k)["/quad/joint_states"])
+            pub.publish(_graph_messages(3 + k)["/quad/joint_states"])
             time.sleep(0.01)
         time.sleep(0.5)
         assert procs.stop(rec) == 0, procs.output(rec)
@@ -359,8 +359,8 @@ def test_ros2_bag_record_info_play_through_the_fallback_cli(procs, tmp_path):
                            "/quad/activation"], name="ros2_bag_record")
         _wait_subscribed([pub, other])
         for i in range(25):
-            pub.publish(_contract_messages(i)["/quad/joint_states"])
-            other.publish(_contract_messages(i)["/quad/activation"])
+            pub.publish(_graph_messages(i)["/quad/joint_states"])
+            other.publish(_graph_messages(i)["/quad/activation"])
             time.sleep(0.005)
         time.sleep(0.5)
         assert procs.stop(rec) == 0, procs.output(rec)
@@ -387,7 +387,7 @@ def test_recorder_counts_and_reports_messages_it_had_to_drop(procs, tmp_path):
         pub = tn.node.create_publisher(JointState, "/quad/joint_states", DEEP)
         rec = _recorder(procs, out, "topics:=[/quad/joint_states]", "max_queue:=1")
         _wait_subscribed([pub])
-        msg = _contract_messages(0)["/quad/joint_states"]
+        msg = _graph_messages(0)["/quad/joint_states"]
         for _ in range(n):  # as fast as rclpy publishes: the writer queue of one message overflows
             pub.publish(msg)
         time.sleep(2.0)

@@ -18,8 +18,8 @@ from rosidl_parser.definition import (
     NamespacedType,
 )
 
-# Every message and service named in shared/INTERFACES.md, with the fields it must have at least.
-CONTRACT_MESSAGES = {
+# Every message and service named in docs/interfaces.md, with the fields it must have at least.
+MESSAGE_FIELDS = {
     "g2p_msgs/msg/QuadKinematics": ["header", "joint_names", "position", "velocity", "acceleration"],
     "g2p_msgs/msg/TendonState": ["header", "names", "tension", "command"],
     "g2p_msgs/msg/Activation": ["header", "activation", "mode", "trial"],
@@ -30,7 +30,7 @@ CONTRACT_MESSAGES = {
     "trajectory_msgs/msg/JointTrajectory": ["header", "joint_names", "points"],
     "rosgraph_msgs/msg/Clock": ["clock"],
 }
-CONTRACT_SERVICES = {
+SERVICE_FIELDS = {
     "g2p_msgs/srv/Babble": (["duration", "seed"], ["success", "message", "samples", "train_loss"]),
     "g2p_msgs/srv/Refine": (["trials", "trial_duration"], ["success", "message", "rmse_mean", "results"]),
     "std_srvs/srv/Trigger": ([], ["success", "message"]),
@@ -77,11 +77,11 @@ def _filled(msg, k: int = 1):
     return msg
 
 
-@pytest.mark.parametrize("name", sorted(CONTRACT_MESSAGES))
-def test_contract_message_fields_and_round_trip(name):
+@pytest.mark.parametrize("name", sorted(MESSAGE_FIELDS))
+def test_message_fields_and_round_trip(name):
     cls = _load(name)
     fields = cls.get_fields_and_field_types()
-    missing = [f for f in CONTRACT_MESSAGES[name] if f not in fields]
+    missing = [f for f in MESSAGE_FIELDS[name] if f not in fields]
     assert not missing, f"{name} lacks the fields {missing} of docs/interfaces.md"
     msg = _filled(cls())
     assert msg != cls(), "the sample must differ from the default message"
@@ -89,10 +89,10 @@ def test_contract_message_fields_and_round_trip(name):
     assert back == msg
 
 
-@pytest.mark.parametrize("name", sorted(CONTRACT_SERVICES))
-def test_contract_service_fields_and_round_trip(name):
+@pytest.mark.parametrize("name", sorted(SERVICE_FIELDS))
+def test_service_fields_and_round_trip(name):
     srv = _load(name)
-    request_fields, response_fields = CONTRACT_SERVICES[name]
+    request_fields, response_fields = SERVICE_FIELDS[name]
     for part, wanted in ((srv.Request, request_fields), (srv.Response, response_fields)):
         fields = part.get_fields_and_field_types()
         assert [f for f in wanted if f not in fields] == [], f"{name} {part.__name__}"
@@ -100,13 +100,13 @@ def test_contract_service_fields_and_round_trip(name):
         assert deserialize_message(serialize_message(msg), part) == msg
 
 
-def test_activation_mode_constants_of_the_contract():
+def test_activation_mode_constants():
     from g2p_msgs.msg import Activation
 
     assert (Activation.IDLE, Activation.BABBLE, Activation.REFINE, Activation.REPLAY) == (0, 1, 2, 3)
 
 
-def test_field_types_of_the_contract():
+def test_field_types_of_docs_interfaces():
     from g2p_msgs.msg import Activation, MotorCommand, TrialResult
     from g2p_msgs.srv import Babble, Refine
 

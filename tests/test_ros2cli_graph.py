@@ -210,7 +210,7 @@ def test_interrupted_commands_stop_cleanly(procs, demo_env):
 
 
 def test_with_the_project_trajectory_generator(procs):
-    """The project's own node, started and driven only through the fallback, by contract names."""
+    """The project's own node, started and driven only through the fallback, by the names of docs/interfaces.md."""
     procs.start(fallback_cmd("run", "trajectory_gen", "trajectory_generator"), name="trajectory_generator",
                 env={"G2P_ROS2_FALLBACK": "1"})
     rc, out, _ = call("topic", "echo", "/trajectory/cycle", "--once")

@@ -20,7 +20,7 @@ def _state() -> RobotState:
                       effort=np.full(8, math.nan), tension=np.linspace(0, 11, 12), command=np.full(12, 2.5))
 
 
-def test_joint_state_in_contract_order_with_stamp():
+def test_joint_state_in_the_documented_joint_order_with_stamp():
     msg = joint_state_msg(_state(), s_to_stamp(1.25))
     assert list(msg.name) == list(JOINT_NAMES)
     assert list(msg.position) == pytest.approx(list(np.arange(8) * 0.1))

@@ -139,7 +139,7 @@ def deterministic_commander(stamp_ns: int) -> list[float]:
     return list(command_for(stamp_ns / NS_PER_S, CommanderConfig(offset_v=3.0, amplitude_v=3.0, period=0.5)))
 
 
-def test_realtime_publishes_contract_joints_at_control_rate(procs, harness_factory):
+def test_realtime_publishes_the_documented_joints_at_control_rate(procs, harness_factory):
     h = harness_factory(policy=None, command_publisher=False)
     driver = start_driver(procs, clock_mode="realtime", control_rate=50.0, diagnostics_period=0.2)
     wait_for(lambda: h.count() >= 30, 30, "30 joint states in real time")

@@ -12,7 +12,7 @@ from g2p_common.validate import BadArrayError
 from quad_sim_driver.model import MODEL_PATH, build_mjcf
 from quad_sim_driver.plant import NEWTON_PER_VOLT, PhysicsError, PlantConfig, QuadPlant, replace
 
-# Contract: m0 extends the hip and flexes the knee; m1 flexes the hip only; m2 extends both.
+# docs/interfaces.md: m0 extends the hip and flexes the knee; m1 flexes the hip only; m2 extends both.
 DIRECTIONS = {"m0": (-1, +1), "m1": (+1, 0), "m2": (-1, -1)}
 MID_POSE = np.tile([0.0, 0.8], 4)
 
@@ -23,7 +23,7 @@ def _run(plant: QuadPlant, voltage: np.ndarray, duration_s: float, period_s: flo
         plant.step(period_s)
 
 
-def test_model_loads_with_contract_names():
+def test_model_loads_with_the_documented_names():
     model = mujoco.MjModel.from_xml_path(str(MODEL_PATH))
     for name in JOINT_NAMES:
         assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name) >= 0, name
@@ -39,7 +39,7 @@ def test_committed_model_matches_generator():
     )
 
 
-def test_hard_stops_as_contract():
+def test_hard_stops_as_documented():
     plant = QuadPlant()
     for leg in ("fl", "fr", "hl", "hr"):
         hip, knee = leg_joint_indices(leg)
@@ -48,7 +48,7 @@ def test_hard_stops_as_contract():
 
 
 @pytest.mark.parametrize("pose", [(0.0, 0.0), (0.0, 0.8), (0.5, 1.3), (-0.5, 0.3), (0.9, 1.8), (-0.9, -0.05)])
-def test_moment_arm_signs_follow_contract(pose):
+def test_moment_arm_signs_follow_the_documented_directions(pose):
     plant = QuadPlant()
     arms = plant.moment_arms(np.tile(pose, 4))
     for leg in ("fl", "fr", "hl", "hr"):
@@ -72,7 +72,7 @@ def test_moment_arms_change_with_angle():
 
 
 @pytest.mark.parametrize("tendon", ["m0", "m1", "m2"])
-def test_each_tendon_alone_moves_its_joints_the_contract_way(tendon):
+def test_each_tendon_alone_moves_its_joints_the_documented_way(tendon):
     """Half a second of one tendon pulling, against the same half second with none pulling."""
     plant = QuadPlant(PlantConfig(seed=3, initial_jitter_rad=0.0))
     plant.reset(MID_POSE)

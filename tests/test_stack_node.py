@@ -79,7 +79,7 @@ def test_share_clock_feeds_every_node_on_sim_time_from_one_subscription(ros_doma
 
 
 @pytest.mark.ros
-def test_stack_runs_babble_and_a_trial_with_the_contract_names(procs, tmp_path):
+def test_stack_runs_babble_and_a_trial_with_the_documented_names(procs, tmp_path):
     run = tmp_path / "run.yaml"
     run.write_text("sim_driver:\n  ros__parameters:\n    seed: 4\n"
                    f"learner:\n  ros__parameters:\n    seed: 4\n    checkpoint_dir: {tmp_path / 'ck'}\n"

@@ -73,7 +73,7 @@ def test_step_response_in_lockstep_with_the_sim_driver(procs):
         wait_for(done.is_set, 180, "300 lockstep ticks")
         time.sleep(0.5)  # let the last commands arrive
 
-    # Lockstep contract: exactly one command per activation, stamped with it, in order.
+    # Lockstep rule: exactly one command per activation, stamped with it, in order.
     stamps = [stamp_to_ns(c.header.stamp) for c in commands]
     assert stamps[: len(sent)] == sent
     assert all(len(c.voltage) == N_TENDONS for c in commands)

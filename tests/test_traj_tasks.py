@@ -25,7 +25,7 @@ def leg(q: np.ndarray, name: str) -> np.ndarray:
     return q[..., list(leg_joint_indices(name))]
 
 
-def test_trot_defaults_follow_the_contract_formula():
+def test_trot_defaults_follow_the_documented_formula():
     task = make_task("trot")
     t = np.linspace(0.0, 2 * T, 1001)
     q, _, _ = task.sample(t)

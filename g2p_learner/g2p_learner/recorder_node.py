@@ -67,16 +67,16 @@ from g2p_learner import bag_format, bag_reindex, msg_defs
 from g2p_learner.bag_reader import BagError
 from g2p_learner.bag_writer import COMPRESSIONS, BagWriteError, BagWriter, WriterConfig
 
-CONTRACT_TOPICS = (
+GRAPH_TOPICS = (
     "/quad/joint_states", "/quad/tendon_state", "/quad/activation", "/quad/motor_command",
     "/trajectory/cycle", "/g2p/desired", "/g2p/trial_result", "/clock",
 )
-DEFAULT_TOPICS = (*CONTRACT_TOPICS, "/parameter_events")
+DEFAULT_TOPICS = (*GRAPH_TOPICS, "/parameter_events")
 """The graph's topics (docs/interfaces.md), plus /parameter_events (run-time plant changes, for the report)."""
 
 _PARAMETER_EVENTS_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                                    durability=DurabilityPolicy.VOLATILE)
-CONTRACT_QOS: dict[str, tuple[str, QoSProfile]] = {
+GRAPH_TOPIC_QOS: dict[str, tuple[str, QoSProfile]] = {
     "/quad/joint_states": ("sensor_msgs/msg/JointState", qos.CONTROL),
     "/quad/tendon_state": ("g2p_msgs/msg/TendonState", qos.CONTROL),
     "/quad/activation": ("g2p_msgs/msg/Activation", qos.CONTROL),
@@ -216,8 +216,8 @@ class RecorderNode(Node):
         # Wall-clock timers: under sim time the node clock stands still until /clock comes.
         steady = RosClock(clock_type=ClockType.STEADY_TIME)
         for name in cfg.topics:
-            if name in CONTRACT_QOS and self._wanted(name):
-                self._subscribe_contract(name)
+            if name in GRAPH_TOPIC_QOS and self._wanted(name):
+                self._subscribe_graph_topic(name)
         self._discovery = self.create_timer(cfg.discovery_period, self._discover, clock=steady)
         if cfg.status_period > 0:
             self._status_timer = self.create_timer(cfg.status_period, self._log_status, clock=steady)
@@ -278,14 +278,14 @@ class RecorderNode(Node):
         latched = all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in profiles)
         self._create(name, type_name, reliable, latched, publishers)
 
-    def _subscribe_contract(self, name: str) -> None:
+    def _subscribe_graph_topic(self, name: str) -> None:
         """Subscribe at start to one of the graph's topics, with its type and QoS (docs/interfaces.md).
 
         The graph's nodes do the same, so the recorder is matched with a publisher as early
         as they are, and records from the first tick even in lockstep (where the graph does
         not wait for the recorder).
         """
-        type_name, profile = CONTRACT_QOS[name]
+        type_name, profile = GRAPH_TOPIC_QOS[name]
         self._create(name, type_name, profile.reliability == ReliabilityPolicy.RELIABLE,
                      profile.durability == DurabilityPolicy.TRANSIENT_LOCAL, None)
 
@@ -333,7 +333,7 @@ class RecorderNode(Node):
     # ------------------------------------------------------------------ messages
     def _record(self, topic: _Topic, data: bytes, info: dict) -> None:
         if not topic.registered:
-            self._register(topic)  # a contract topic's first message: its publishers are known now
+            self._register(topic)  # a graph topic's first message: its publishers are known now
         topic.received += 1
         if topic.received == 1:
             # Scripts may wait for this line before starting a run (see the module docstring).
