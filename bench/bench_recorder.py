@@ -2,7 +2,7 @@
 
 Three parts (each can be skipped):
 
-1. writer: the bag writer alone, in-process, on contract-sized messages: messages/s and MB/s
+1. writer: the bag writer alone, in-process, on messages of the graph's sizes (docs/interfaces.md): messages/s and MB/s
    it sustains (serialized bytes in, chunks compressed and written).
 2. dds: a publisher process sends joint states and tendon states over DDS at increasing rates
    to the recorder process; per rate: messages sent, recorded, lost (the recorder's three

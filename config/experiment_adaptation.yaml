@@ -2,7 +2,7 @@
 # changed mid-run with `ros2 param set` on the sim driver and refinement goes on; at the end
 # the original plant is set again. The experiment's own settings come from experiment.yaml.
 adaptation:
-  # The plant change: sim_driver parameters of the interface contract, set at run time.
+  # The plant change: sim_driver parameters of docs/interfaces.md, set at run time.
   # fl_m0 (fore-left hip extensor / knee flexor) at 60 % and fl_m2 (extensor of both) at 75 %
   # of their tension, every leg segment 30 % heavier, and 1.5 x the friction (joints, cables).
   # Weakened motors alone hardly change what the maps must learn: the tension controller still

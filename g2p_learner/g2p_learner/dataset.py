@@ -153,8 +153,8 @@ def pairs_from_stream(
 
     Args:
         t_s: (n,) tick times (s).
-        position: (n, 8) measured joint angles (rad), contract order.
-        activation: (n, 12) activations sent at those ticks, contract order.
+        position: (n, 8) measured joint angles (rad), joint order of docs/interfaces.md.
+        activation: (n, 12) activations sent at those ticks, tendon order of docs/interfaces.md.
         lag_ticks: the activation of tick i is paired with the kinematics of tick i + lag.
         smoothing: the differentiator's settings.
 

@@ -118,7 +118,7 @@ class AdaptationSettings:
         if "motor_strength" in self.change:
             s = self.change["motor_strength"]
             if not (isinstance(s, list | tuple) and len(s) == N_TENDONS):
-                raise ExperimentError(f"adaptation.change.motor_strength needs {N_TENDONS} numbers (contract order)")
+                raise ExperimentError(f"adaptation.change.motor_strength needs {N_TENDONS} numbers (fl_m0..hr_m2)")
         if not 0 < self.max_load_share <= 1:
             raise ExperimentError(f"max_load_share must be in (0, 1], got {self.max_load_share}")
         if self.changed_trials < 1 or self.restored_trials < 1 or self.baseline_trials < 1:
@@ -286,7 +286,7 @@ def check_reach(change: dict[str, Any], max_load_share: float, task_params: dict
     """Whether the task stays within reach of the changed plant (see the module docstring).
 
     Args:
-        change: plant parameters to change (contract names, e.g. ``motor_strength``).
+        change: plant parameters to change (sim_driver parameter names, e.g. ``motor_strength``).
         max_load_share: largest share of a motor's capacity the task may need.
         task_params: the trajectory generator's parameters (task, period, amplitude, ...).
         pretension_n: the tension controller's smallest tension (N).

@@ -158,7 +158,7 @@ def map_inputs(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
 
 
 def activations_from_legs(per_leg: np.ndarray) -> np.ndarray:
-    """12 activations in contract order from per-leg outputs (4, 3)."""
+    """12 activations in the tendon order of docs/interfaces.md from per-leg outputs (4, 3)."""
     out = np.empty(N_TENDONS)
     out[_TENDON_IDX] = per_leg
     return out

@@ -4,7 +4,7 @@
 
 ``BAG`` is a rosbag2 folder (``metadata.yaml`` + MCAP files) or a bare ``.mcap`` file, written
 by the project's recorder or by ``ros2 bag record``, of a simulated run or one on the robot.
-The report needs these topics of the interface contract:
+The report needs these topics (docs/interfaces.md):
 
 - ``/g2p/trial_result``: one message per refinement trial (its time window, the learner's own
   per-joint RMSE, data set size, training loss and time);
@@ -67,14 +67,14 @@ TOPIC_PARAMETER_EVENTS = "/parameter_events"
 REPORT_TOPICS = (TOPIC_TRIAL, TOPIC_DESIRED, TOPIC_JOINTS, TOPIC_ACTIVATION, TOPIC_PARAMETER_EVENTS)
 
 PLANT_PARAMETERS = ("mass_scale", "damping_scale", "friction_scale", "motor_strength", "command_delay")
-"""The sim driver's run-time plant parameters of the interface contract."""
+"""The sim driver's run-time plant parameters (docs/interfaces.md)."""
 PLANT_DEFAULTS: dict[str, Any] = {
     "mass_scale": 1.0,
     "damping_scale": 1.0,
     "friction_scale": 1.0,
     "motor_strength": (1.0,) * 12,
 }
-"""Contract defaults, taken as the starting plant when the bag missed the declarations."""
+"""The defaults of docs/interfaces.md, taken as the starting plant when the bag missed the declarations."""
 
 MODE_NAMES = {0: "idle", 1: "babble", 2: "refine", 3: "replay"}
 BASELINE_TRIALS = 5

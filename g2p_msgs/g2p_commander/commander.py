@@ -337,7 +337,7 @@ class Commander:
 
         Args:
             params: any of ``mass_scale``, ``damping_scale``, ``friction_scale`` (factors),
-                ``motor_strength`` (12 factors, contract tendon order), ``command_delay`` (s).
+                ``motor_strength`` (12 factors, tendon order of docs/interfaces.md), ``command_delay`` (s).
 
         Raises:
             ValueError: an unknown name or a value of the wrong kind (nothing is sent).

@@ -25,7 +25,7 @@ class Trial:
     """Trial number, counted on across calls (1: the maps trained on babbling alone)."""
     kind: str
     rmse_rad: np.ndarray
-    """(8,) per-joint RMSE over the last half of the trial, contract joint order."""
+    """(8,) per-joint RMSE over the last half of the trial, joint order of docs/interfaces.md."""
     rmse_mean_rad: float
     dataset_size: int
     """Pairs in the data set after this trial's data were added."""

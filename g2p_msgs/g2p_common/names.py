@@ -1,4 +1,4 @@
-"""Names and orders of the robot's legs, joints and tendons, as fixed by the interface contract.
+"""Names and orders of the robot's legs, joints and tendons, as docs/interfaces.md fixes them.
 
 Every array on every topic follows these orders; code indexes through the helpers here
 instead of writing magic indices.

@@ -1,5 +1,5 @@
 # Desired tendon activations: each 0..1 of that tendon's maximal tension, 12 values in
-# the tendon order of the interface contract.
+# the tendon order of docs/interfaces.md.
 uint8 IDLE=0
 uint8 BABBLE=1
 uint8 REFINE=2

@@ -1,5 +1,5 @@
 # Kinematics of the eight joints at one instant: angle (rad), angular velocity (rad/s)
-# and angular acceleration (rad/s^2), in the joint order of the interface contract.
+# and angular acceleration (rad/s^2), in the joint order of docs/interfaces.md.
 std_msgs/Header header
 string[] joint_names
 float64[] position

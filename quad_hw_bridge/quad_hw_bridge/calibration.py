@@ -24,7 +24,7 @@ from g2p_common.names import N_JOINTS
 
 @dataclass(frozen=True)
 class EncoderCalibration:
-    """Counts-to-radians calibration of the 8 joint encoders (contract order).
+    """Counts-to-radians calibration of the 8 joint encoders (joint order of docs/interfaces.md).
 
     Raises:
         ValueError: on a non-positive resolution, a direction other than +1/-1, or

@@ -4,7 +4,7 @@ Subscribes ``/quad/activation`` (g2p_msgs/Activation, 12 values, each a fraction
 tendon's maximal tension) and ``/quad/tendon_state`` (g2p_msgs/TendonState); publishes
 ``/quad/motor_command`` (g2p_msgs/MotorCommand, amplifier volts). All on g2p_common.qos.CONTROL.
 
-Lockstep contract: exactly one MotorCommand per received Activation, stamped with the
+Lockstep rule: exactly one MotorCommand per received Activation, stamped with the
 Activation's ``header.stamp``, computed from the latest TendonState. The work per message is
 a few numpy operations on 12 values.
 

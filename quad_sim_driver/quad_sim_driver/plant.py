@@ -4,7 +4,7 @@
 stand-in of the hardware bridge and in-process experiments all drive the same object::
 
     plant = QuadPlant(PlantConfig(seed=1))
-    plant.write(np.full(12, 2.0))      # amplifier input volts, contract order
+    plant.write(np.full(12, 2.0))      # amplifier input volts, tendon order of docs/interfaces.md
     plant.step(0.01)                   # advance sim time by one control period
     state = plant.read()               # RobotState: encoder angles, velocity, tensions
 
@@ -75,7 +75,7 @@ class PlantConfig:
     damping_scale: float = field(default=1.0, metadata=_dyn("factor on the joints' viscous damping"))
     friction_scale: float = field(default=1.0, metadata=_dyn("factor on joint and cable Coulomb friction"))
     motor_strength: tuple[float, ...] = field(
-        default=(1.0,) * N_TENDONS, metadata=_dyn("per motor factor on its tension (12, contract order)")
+        default=(1.0,) * N_TENDONS, metadata=_dyn("per motor factor on its tension (12, fl_m0 to hr_m2)")
     )
     command_delay_s: float = field(default=0.003, metadata=_dyn("delay from a motor command to the motors (s)"))
     encoder_ppr: int = field(default=2048, metadata={"doc": "encoder pulses per revolution (x4 decoding)"})
@@ -179,7 +179,7 @@ class QuadPlant(RobotBackend):
         self._tfriction0 = m.tendon_frictionloss[self._tendon_id].copy()
         self._gain0 = m.actuator_gainprm[self._actuator_id, 0].copy()
         self.joint_range = m.jnt_range[[m.joint(n).id for n in JOINT_NAMES]].copy()
-        """Hard stops (8 x 2, rad), contract joint order."""
+        """Hard stops (8 x 2, rad), joint order of docs/interfaces.md."""
         self.cable_length_m = m.tendon_range[self._tendon_id, 1].copy()
         # A second model without constraints for inverse dynamics (torques the tendons must give).
         self._oracle_model = mujoco.MjModel.from_xml_path(str(path))
@@ -260,7 +260,7 @@ class QuadPlant(RobotBackend):
         return self._steps * self._dt_ns
 
     def write(self, voltage: np.ndarray) -> None:
-        """Command 12 amplifier voltages (V, contract order); clamped to the amplifier's range.
+        """Command 12 amplifier voltages (V, tendon order of docs/interfaces.md); clamped to the amplifier's range.
 
         The command reaches the motors ``command_delay_s`` later (to the nanosecond, also
         inside a physics step).

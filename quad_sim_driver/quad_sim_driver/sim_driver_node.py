@@ -60,7 +60,7 @@ def _dyn(doc: str) -> dict:
 
 @dataclass(frozen=True)
 class DriverConfig:
-    """Parameters of sim_driver (names as in the interface contract where it names them)."""
+    """Parameters of sim_driver (names as in docs/interfaces.md where it names them)."""
 
     seed: int = field(default=0, metadata={"doc": "seed of noise and initial jitter"})
     clock_mode: str = field(default="lockstep", metadata={"doc": "lockstep | realtime"})
@@ -76,7 +76,7 @@ class DriverConfig:
     damping_scale: float = field(default=1.0, metadata=_dyn("factor on joint damping"))
     friction_scale: float = field(default=1.0, metadata=_dyn("factor on joint and cable friction"))
     motor_strength: tuple[float, ...] = field(
-        default=(1.0,) * N_TENDONS, metadata=_dyn("12 factors on the motors' tensions (contract order)")
+        default=(1.0,) * N_TENDONS, metadata=_dyn("12 factors on the motors' tensions (fl_m0 to hr_m2)")
     )
     command_delay: float = field(default=0.003, metadata=_dyn("delay from a motor command to the motors (s)"))
     encoder_ppr: int = field(default=2048, metadata={"doc": "encoder pulses per revolution (x4 decoding)"})
