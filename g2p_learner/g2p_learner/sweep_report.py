@@ -64,26 +64,26 @@ class Labels:
         self.by_key: dict[str, dict[str, str]] = {c.key: c.names for c in cells(spec)} if spec else {}
         self.order = {axis: {n: i for i, n in enumerate(names)} for axis, names in spec.names.items()} if spec else {}
 
-    def _named(self, axis: str) -> bool:
-        return axis in self.order or _over_groups(axis)
+    def _name(self, row: Mapping[str, Any], axis: str) -> str | None:
+        """The name of the row's value of a named axis: from the SPEC, else as the row was written."""
+        name = self.by_key.get(row["key"], {}).get(axis)
+        if name is None and axis != "seed" and "." not in axis:
+            name = row.get(axis) or None
+        return None if name is None else str(name)
 
     def text(self, row: Mapping[str, Any], axis: str) -> str:
         """The value of ``axis`` in ``row``: the value's name for a named axis, else the value."""
-        name = self.by_key.get(row["key"], {}).get(axis)
-        if name is None and self._named(axis):
-            name = row.get(axis) or None  # the name the row was written with
+        name = self._name(row, axis)
         if name is not None:
-            return str(name)
-        if _over_groups(axis):
-            return "-"
-        return value_text(axis_value(row["settings"], axis))
+            return name
+        return "-" if _over_groups(axis) else value_text(axis_value(row["settings"], axis))
 
     def sort_key(self, row: Mapping[str, Any], axis: str) -> tuple:
         """Named values in the SPEC's order (others after them, by name); numbers by value."""
-        if self._named(axis):
-            name = self.text(row, axis)
+        name = self._name(row, axis)
+        if name is not None or _over_groups(axis):
             index = self.order.get(axis, {}).get(name)
-            return (0, index, "") if index is not None else (1, 0, name)
+            return (0, index, "") if index is not None else (1, 0, name or "-")
         return _sort_key(axis_value(row["settings"], axis))
 
 
