@@ -128,6 +128,7 @@ def test_offline_training_from_the_bag_gives_the_live_maps(procs, tmp_path):
     _same_maps(live_maps, InverseMaps.load(tmp_path / "ck2" / "maps.pt"))
 
 
+@pytest.mark.slow
 def test_offline_trainer_bad_input_gives_one_clear_line(tmp_path):
     from bag_helpers import joint_state_cdr
 
@@ -170,6 +171,7 @@ def _sample(t):
     return 0.3 * np.sin(w * t + ph), 0.3 * w * np.cos(w * t + ph), -0.3 * w * w * np.sin(w * t + ph)
 
 
+@pytest.mark.slow
 def test_offline_phases_match_a_live_session_tick_for_tick(tmp_path):
     """No ROS: a live LearnerSession driven tick by tick, its messages written to a bag as the
     recorder would, then the offline trainer: same data set, same weights, same RMSE."""

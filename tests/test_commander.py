@@ -67,6 +67,7 @@ def test_results_and_feedback_from_hand_built_messages():
 
 
 # ----------------------------------------------------------------------------- stand-in learner
+@pytest.mark.ros
 def test_jobs_over_the_actions_feedback_cancel_and_refusals(procs):
     procs.start([*ACTION_NODE, "--ros-args", "-p", "speed:=10.0", "-p", "with_services:=false"], name="learner")
     with Commander() as cmd:
@@ -125,6 +126,7 @@ def test_jobs_over_the_actions_feedback_cancel_and_refusals(procs):
         assert not cmd.cancel()  # nothing under way
 
 
+@pytest.mark.ros
 def test_jobs_over_the_services_when_the_learner_has_no_actions(procs):
     procs.start([*ACTION_NODE, "--ros-args", "-p", "speed:=10.0", "-p", "with_actions:=false"], name="learner")
     with Commander() as cmd:
@@ -138,6 +140,7 @@ def test_jobs_over_the_services_when_the_learner_has_no_actions(procs):
         cmd.reset(timeout_s=1.0)  # no driver in this graph
 
 
+@pytest.mark.ros
 def test_wait_ready_times_out_without_a_learner(ros_domain):
     with Commander() as cmd:
         t0 = time.monotonic()

@@ -25,6 +25,7 @@ def node_and_executor(ros_domain):
     rclpy.try_shutdown(context=context)
 
 
+@pytest.mark.ros
 def test_a_turn_that_meets_a_destroyed_event_handler_is_skipped_and_spinning_goes_on(node_and_executor):
     node, executor = node_and_executor
     got = []

@@ -78,6 +78,7 @@ def _run(code: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
 
 
+@pytest.mark.ros
 @pytest.mark.usefixtures("ros_domain")
 def test_ctrl_c_while_a_node_starts_ends_quietly():
     done = _run(_INTERRUPTED)
@@ -86,6 +87,7 @@ def test_ctrl_c_while_a_node_starts_ends_quietly():
     assert done.stdout.split() == ["interrupted", "built", "closed"]  # never spun
 
 
+@pytest.mark.ros
 @pytest.mark.usefixtures("ros_domain")
 def test_ctrl_c_as_a_node_finishes_starting_ends_quietly():
     done = _run(_INTERRUPTED_LATE)
@@ -93,6 +95,7 @@ def test_ctrl_c_as_a_node_finishes_starting_ends_quietly():
     assert "Traceback" not in done.stderr and "Exception ignored" not in done.stderr, done.stderr
 
 
+@pytest.mark.ros
 @pytest.mark.usefixtures("ros_domain")
 def test_bad_setting_is_one_line_and_status_2():
     done = _run(_raising('ValueError("period must be > 0 s, got -1.0")'))
@@ -101,6 +104,7 @@ def test_bad_setting_is_one_line_and_status_2():
     assert "Traceback" not in done.stderr
 
 
+@pytest.mark.ros
 @pytest.mark.usefixtures("ros_domain")
 def test_other_errors_while_starting_still_show_their_traceback():
     done = _run(_raising('RuntimeError("a bug, not a bad setting")'))
@@ -135,6 +139,7 @@ _STOPPED = textwrap.dedent("""
 """)
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 @pytest.mark.usefixtures("ros_domain")
 def test_a_signal_stops_in_order_without_rosout_warnings(signum):

@@ -40,6 +40,7 @@ def make_node(ros_domain):
         rclpy.try_shutdown(context=ctx)
 
 
+@pytest.mark.ros
 def test_defaults_and_start_overrides_with_whole_numbers(make_node):
     node = make_node([Parameter("period", value=4), Parameter("amplitude", value=[1, 2])])
     binder = ParamBinder(node, Settings(), _validate)
@@ -47,6 +48,7 @@ def test_defaults_and_start_overrides_with_whole_numbers(make_node):
     assert isinstance(binder.config.period, float)
 
 
+@pytest.mark.ros
 def test_bad_start_value_raises_value_error(make_node):
     node = make_node([Parameter("period", value=-1.0)])
     with pytest.raises(ValueError, match="period must be > 0"):
@@ -56,6 +58,7 @@ def test_bad_start_value_raises_value_error(make_node):
         ParamBinder(node2, Settings(), _validate)
 
 
+@pytest.mark.ros
 def test_runtime_change_validated_and_reported(make_node):
     node = make_node()
     seen = []
@@ -83,6 +86,7 @@ class Preset:
         return dataclasses.replace(self, preset=name, **({"period": 8.0, "count": 1} if name == "slow" else {}))
 
 
+@pytest.mark.ros
 def test_a_preset_gives_the_defaults_and_explicit_values_override_it(make_node):
     plain = ParamBinder(make_node(), Preset())
     assert plain.config == Preset()
@@ -106,6 +110,7 @@ class Grouped:
         return {"kp": "feedback.kp"}.get(name, name)
 
 
+@pytest.mark.ros
 def test_parameters_take_the_names_the_settings_give(make_node):
     node = make_node([Parameter("feedback.kp", value=300)])
     binder = ParamBinder(node, Grouped())

@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 from conftest import REPO, wait_for
 
 LIB = REPO / "scripts" / "lib" / "common.sh"
@@ -38,6 +39,7 @@ def _pids(path: Path) -> list[int]:
     return [int(p) for p in path.read_text().split()] if path.exists() else []
 
 
+@pytest.mark.slow
 def test_stop_all_stops_children_too_newest_first(tmp_path):
     # Each started command runs a child (as `ros2 run` may) and logs when it is stopped.
     order = tmp_path / "order"
@@ -64,6 +66,7 @@ def test_stop_all_stops_children_too_newest_first(tmp_path):
         assert not _alive(g)
 
 
+@pytest.mark.slow
 def test_a_stop_right_after_the_start_does_not_wait_forever(tmp_path):
     """A Ctrl-C right after g2p_start can find the new process before it has made its own
     process group (setsid): its group does not exist yet. Such a process (here one that never
@@ -109,6 +112,7 @@ def test_the_reaper_stops_the_nodes_of_a_killed_script(tmp_path):
     wait_for(lambda: not any(_alive(g) for g in groups), 20, "the reaper to stop the orphaned groups")
 
 
+@pytest.mark.slow
 def test_sigint_stops_everything_and_exits_130(tmp_path):
     script = f"""
     G2P_LOG_DIR={tmp_path}/logs
@@ -181,6 +185,7 @@ def test_results_folders_are_never_reused(tmp_path):
     assert out.split() == [f"{tmp_path}/r", f"{tmp_path}/r-2"]
 
 
+@pytest.mark.ros
 def test_learner_jobs_go_through_the_commander_and_fail_with_the_nodes_reason(tmp_path, procs):
     # The learner's job endpoints without a robot (tests/ros2cli_action_node.py).
     procs.start([sys.executable, str(REPO / "tests" / "ros2cli_action_node.py"), "--ros-args", "-p", "speed:=10.0"],

@@ -23,6 +23,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 GOLDEN = Path(__file__).resolve().parent / "golden" / "learner.json"
 BABBLE_S = 20.0
@@ -63,6 +64,7 @@ def run_curriculum() -> dict:
     }
 
 
+@pytest.mark.golden  # always in scripts/test.sh --quick
 def test_short_curriculum_matches_golden():
     stored = json.loads(GOLDEN.read_text())
     got = run_curriculum()

@@ -34,6 +34,7 @@ def test_authorised_client_talks_over_curve(tmp_path):
             link.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("wrong", ["client_key", "server_key"])
 def test_client_with_the_wrong_key_is_refused(tmp_path, wrong):
     keys = create_keys(tmp_path / "keys")
@@ -69,6 +70,7 @@ def test_client_with_the_wrong_key_is_refused(tmp_path, wrong):
                     link.close()
 
 
+@pytest.mark.slow
 def test_plain_client_cannot_talk_to_a_curve_server(tmp_path):
     keys = create_keys(tmp_path / "keys")
     cfg = _curve_cfg(keys, clients_dir=False)  # any client key, but CURVE required

@@ -213,6 +213,7 @@ def test_range_trip_latches_until_reset():
             link.close()
 
 
+@pytest.mark.slow
 def test_emulated_latency_jitter_and_loss_are_survived():
     cfg = loopback_config(latency=0.002, jitter=0.025, loss=0.1, seed=5)
     with server_thread(cfg):
@@ -239,6 +240,7 @@ while True:
 """
 
 
+@pytest.mark.processes
 @pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGSTOP])
 def test_motors_stop_when_the_commander_dies_or_hangs(how, procs):
     cfg = loopback_config(watchdog_timeout=0.05)
@@ -259,6 +261,7 @@ def test_motors_stop_when_the_commander_dies_or_hangs(how, procs):
             link.close()
 
 
+@pytest.mark.processes
 def test_client_follows_a_restarted_daq_server(procs):
     cfg = loopback_config()
     args = [sys.executable, "-m", "quad_hw_bridge.daq_server_node", "--no-ros", "--backend", "sim",
@@ -281,6 +284,7 @@ def test_client_follows_a_restarted_daq_server(procs):
         link.close()
 
 
+@pytest.mark.processes
 def test_standalone_command_line_checks_its_settings():
     base = [sys.executable, "-m", "quad_hw_bridge.daq_server_node", "--no-ros"]
     for extra, needle in ((["--set", "control_rate=fast"], "control_rate"),
@@ -291,6 +295,7 @@ def test_standalone_command_line_checks_its_settings():
         assert needle in r.stderr
 
 
+@pytest.mark.processes
 def test_standalone_server_stops_on_sigint_with_motors_zero(procs):
     cfg = loopback_config()
     p = procs.start([sys.executable, "-m", "quad_hw_bridge.daq_server_node", "--backend", "sim",
@@ -366,6 +371,7 @@ def test_a_stream_of_refused_commands_lets_the_watchdog_zero_the_motors(kind, ca
     assert len(trip) == 1 and "refused since the last good one" in trip[0], trip
 
 
+@pytest.mark.processes
 def test_log_lines_carry_a_timestamp(procs):
     cfg = loopback_config()
     p = procs.start([sys.executable, "-m", "quad_hw_bridge.daq_server_node", "--no-ros", "--backend", "sim",

@@ -120,6 +120,7 @@ def test_settings_are_checked():
     assert cfg.realtime() == RealtimeRequest(0, -1, False, True)
 
 
+@pytest.mark.slow
 @needs_fifo
 def test_daq_loop_in_a_thread_runs_fifo_and_keeps_its_ticks():
     cfg = loopback_config(rt_priority=30, control_rate=200.0)
@@ -144,6 +145,7 @@ def test_daq_loop_in_a_thread_runs_fifo_and_keeps_its_ticks():
     assert gc.isenabled()  # the loop gave the collector back when it ended
 
 
+@pytest.mark.processes
 @pytest.mark.skipif(shutil.which("setpriv") is None or os.geteuid() != 0,
                     reason="needs setpriv and root to run the DAQ side without CAP_SYS_NICE")
 def test_daq_server_refused_fifo_logs_it_and_runs(procs):
@@ -171,6 +173,7 @@ def test_daq_server_refused_fifo_logs_it_and_runs(procs):
     assert "2 real-time settings refused" in out
 
 
+@pytest.mark.processes
 def test_frozen_gc_runs_the_modules_main_with_its_arguments_and_reports_the_pauses():
     # daq_server's main with a bad setting: exits 2 naming it, so the arguments went through.
     r = subprocess.run([sys.executable, "-m", "quad_hw_bridge.frozen_gc", "quad_hw_bridge.daq_server_node", "--no-ros",

@@ -22,6 +22,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 import zmq
 
 from quad_hw_bridge import transport
@@ -163,6 +164,8 @@ def _child(mode: str, cycles: int, timeout_s: float) -> subprocess.CompletedProc
                           timeout=timeout_s)
 
 
+@pytest.mark.processes
+@pytest.mark.slow
 def test_link_survives_not_reading_longer_than_the_heartbeat_timeout():
     p = _child("link", 4, 120.0)
     out = p.stdout + p.stderr

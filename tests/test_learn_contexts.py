@@ -300,6 +300,7 @@ def test_shapes_of_the_stand_in():
     assert _plant(X, 1.0).shape == (N_LEGS, 10, N_OUTPUTS)
 
 
+@pytest.mark.slow
 def test_session_keeps_the_library_in_its_checkpoint(tmp_path):
     """Over the in-process rig (MuJoCo plant, tension PI): conditions survive a checkpoint."""
     from g2p_learner.pipeline import InProcessRig
@@ -328,6 +329,7 @@ def test_session_keeps_the_library_in_its_checkpoint(tmp_path):
     np.testing.assert_array_equal(back._weights(), rig.session._weights())
 
 
+@pytest.mark.slow
 def test_a_checkpoint_with_one_condition_keeps_its_usual_loss(tmp_path):
     """Resumed before any change, the library still knows the loss a change is measured against."""
     from g2p_learner.pipeline import InProcessRig
@@ -347,6 +349,7 @@ def test_a_checkpoint_with_one_condition_keeps_its_usual_loss(tmp_path):
     assert back.contexts.losses == lib.losses and back.contexts.labels == lib.labels
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("background", [False, True])
 def test_session_switches_maps_mid_trial_and_splits_the_record(background):
     """Over the in-process rig: a change seen early in a trial hands the rest to a stored condition.

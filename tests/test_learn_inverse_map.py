@@ -257,6 +257,7 @@ def test_same_seed_same_maps_other_seed_other_maps():
     assert not np.array_equal(preds[0], preds[2])
 
 
+@pytest.mark.slow
 def test_a_fit_on_more_threads_gives_the_same_weights_and_sets_torch_back():
     X, Y = _synthetic(3000)
     weights = []

@@ -52,6 +52,7 @@ def test_explicit_settings_override_the_preset():
         presets.component("nonsense")
 
 
+@pytest.mark.ros
 def test_node_parameters_take_the_preset_and_the_grouped_names(ros_domain):
     from g2p_learner.learner_node import LearnerNodeConfig
 
@@ -92,6 +93,7 @@ def test_paper_preset_runs_without_any_addition():
     assert not rig.session.memory and np.isfinite(out.rmse_mean)
 
 
+@pytest.mark.slow
 def test_pipeline_takes_a_preset():
     res = subprocess.run([sys.executable, "-m", "g2p_learner.pipeline", "--preset", "paper", "--babble", "6",
                           "--trials", "1", "--trial-duration", "2", "--set", "maps.hidden=4"],

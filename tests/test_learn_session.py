@@ -15,6 +15,7 @@ def _rig(seed: int = 0, **changes) -> InProcessRig:
     return InProcessRig(dataclasses.replace(FAST, seed=seed, **changes), rest_s=0.2, log=lambda s: None)
 
 
+@pytest.mark.slow
 def test_babble_then_trials_on_the_robot_clock():
     rig = _rig()
     b = rig.babble(4.0, seed=1)
@@ -57,6 +58,7 @@ def test_busy_and_bad_durations_are_refused():
             LearnerSession(FAST, log=lambda m: None).begin_babble(d, seed=0)
 
 
+@pytest.mark.slow
 def test_same_seed_same_run_other_seed_other_run():
     def run(seed):
         rig = _rig(seed)
@@ -70,6 +72,7 @@ def test_same_seed_same_run_other_seed_other_run():
     assert not np.array_equal(a[1], c[1])
 
 
+@pytest.mark.slow
 def test_later_trials_retrain_at_the_refinement_step_size():
     rig = _rig(learning_rate_refine=1e-4, learning_rate_refine_after=1)
     rig.babble(3.0, seed=1)
@@ -94,6 +97,7 @@ def _weight_norm_after_babbling(**changes) -> float:
     return float(sum((p.detach() ** 2).sum() for p in r.session.maps.params.values()))
 
 
+@pytest.mark.slow
 def test_the_babbling_prior_decays_the_training_after_babbling_only():
     rig = _rig(babble_prior=0.6, weight_decay=1e-6)
     b = rig.babble(3.0, seed=1)
@@ -107,6 +111,7 @@ def test_the_babbling_prior_decays_the_training_after_babbling_only():
             dataclasses.replace(FAST, babble_prior=bad).validate()
 
 
+@pytest.mark.slow
 def test_the_decoupled_babbling_decay_fades_with_the_pairs_and_spares_the_retrainings(monkeypatch):
     from g2p_learner import inverse_map
 
@@ -134,6 +139,7 @@ def _adam_steps(maps) -> int:
     return int(next(iter(maps._opt.state.values()))["step"])
 
 
+@pytest.mark.slow
 def test_a_retraining_on_little_data_takes_at_least_min_steps_refine():
     counts = {}
     for floor in (0, 40, 45):
@@ -155,6 +161,7 @@ def test_a_retraining_on_little_data_takes_at_least_min_steps_refine():
         dataclasses.replace(FAST, min_steps_refine=-1).validate()
 
 
+@pytest.mark.slow
 def test_checkpoint_round_trip_gives_the_same_predictions_and_progress(tmp_path):
     rig = _rig(checkpoint_dir=str(tmp_path / "ck"))
     rig.babble(3.0, seed=2)
@@ -174,6 +181,7 @@ def test_checkpoint_round_trip_gives_the_same_predictions_and_progress(tmp_path)
         LearnerSession(FAST, log=lambda m: None).load_checkpoint(tmp_path / "elsewhere")
 
 
+@pytest.mark.slow
 def test_refine_state_tick_publishes_desired_and_trial_number():
     rig = _rig()
     rig.babble(3.0, seed=0)
@@ -184,6 +192,7 @@ def test_refine_state_tick_publishes_desired_and_trial_number():
     np.testing.assert_allclose(desired[0], rig.task.sample(0.0)[0])
 
 
+@pytest.mark.slow
 def test_trial_closes_on_the_centre_pose_and_holds_it_until_released():
     # No stuck-leg recovery: after 3 s of babbling a leg may stick, and its recovery would restart
     # its blend (tested elsewhere); here the reference must be the task's once the blend is over.
@@ -206,6 +215,7 @@ def test_trial_closes_on_the_centre_pose_and_holds_it_until_released():
     assert mode == IDLE and not act.any()
 
 
+@pytest.mark.slow
 def test_the_tick_on_a_trials_duration_is_closing_whatever_the_float_error_of_its_time():
     # A trial that started at 31.72 s (seen in a CI run): the tick 4 s later comes out 3.9999999999999964 s
     # after the start in float seconds. It belongs to the closing part, live and rebuilt from a recording
@@ -226,6 +236,7 @@ def test_the_tick_on_a_trials_duration_is_closing_whatever_the_float_error_of_it
     assert len(rebuilt.log) == 400 and len(rebuilt.closing) == 200
 
 
+@pytest.mark.slow
 def test_learning_again_from_the_records_gives_the_live_maps():
     """What an offline trainer does with a recorded run: the same records in order, the same maps."""
     rig = _rig(seed=6)
@@ -242,6 +253,7 @@ def test_learning_again_from_the_records_gives_the_live_maps():
     assert again.trials_done == 2
 
 
+@pytest.mark.slow
 def test_integral_feedback_waits_for_ki_after_trials():
     rig = _rig(ki=500.0, ki_after=2)
     rig.babble(3.0, seed=1)
@@ -262,6 +274,7 @@ def test_integral_feedback_waits_for_ki_after_trials():
         dataclasses.replace(FAST, ki_after=-1).validate()
 
 
+@pytest.mark.slow
 def test_pipeline_idle_before_picks_another_noise_draw(tmp_path):
     """`--idle-before` changes the run only through the idle ticks (a repeat is the same to the bit)."""
     import json

@@ -118,6 +118,7 @@ QUICK = LearnerConfig(epochs_babble=2, min_steps_babble=0, epochs_refine=1, hidd
                       task_memory_after=0, recover=False)  # maps of 20 s of babbling: no leg is left out for a recovery
 
 
+@pytest.mark.slow
 def test_the_session_learns_the_memory_from_each_trial_and_uses_it_in_the_next(tmp_path):
     rig = InProcessRig(QUICK, PlantConfig(), rest_s=0.2, log=lambda s: None)
     rig.babble(20.0, seed=1)
@@ -150,6 +151,7 @@ def test_the_session_learns_the_memory_from_each_trial_and_uses_it_in_the_next(t
     s.abort(off)
 
 
+@pytest.mark.slow
 def test_the_memory_waits_for_task_memory_after_trials():
     rig = InProcessRig(dataclasses.replace(QUICK, task_memory_after=1), PlantConfig(), rest_s=0.2, log=lambda s: None)
     rig.babble(10.0, seed=1)

@@ -213,6 +213,7 @@ def _csv(path: Path) -> list[dict[str, str]]:
 
 
 # ----------------------------------------------------------------------------- tests
+@pytest.mark.slow
 def test_the_summary_names_the_learners_preset(tmp_path):
     from g2p_learner.report import make_report
 
@@ -274,6 +275,7 @@ def test_figures_are_png_images(tmp_path):
         assert len(data) > 20_000, key  # a drawn figure, not an empty canvas
 
 
+@pytest.mark.slow
 def test_plant_changes_split_the_trials_into_phases(tmp_path):
     from g2p_learner.report import make_report
 
@@ -329,6 +331,7 @@ def _run_cli(*args: str) -> subprocess.CompletedProcess:
                           timeout=120)
 
 
+@pytest.mark.slow
 def test_cli_prints_the_table_and_flags_disagreement(tmp_path):
     good = write_run(tmp_path / "good", _offsets(2))
     res = _run_cli(str(good), "--out", str(tmp_path / "out_good"))

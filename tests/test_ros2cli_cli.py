@@ -228,6 +228,7 @@ def test_setup_writes_a_wrapper_that_runs_the_fallback():
     assert result.returncode == 0 and "fallback" in result.stdout
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize(("args", "expected"), [
     (["service", "call", "x y", "std_srvs/srv/Trigger"], "ros2 service: Invalid service name"),
     (["topic", "pub", "--once", "1abc", "std_msgs/msg/String"], "ros2 topic: Invalid topic name"),
