@@ -94,8 +94,10 @@ def test_babble_and_refine_through_the_hardware_bridge_in_real_time(procs, tmp_p
     test asserts the weaker property that held in those runs: the best refined trial (2 or 3)
     beats trial 1, which runs the maps trained on babbling alone. At load average 6-10 the
     DAQ side counted 20-38 % of ticks whose command came late (and watchdog trips): not a
-    real-time run; learning then failed too (32/34/43 deg), and the test reports it as an
-    expected failure naming the share, rather than a pass. The 3x gain sought
+    real-time run; learning then failed too (32/34/43 deg). Such a run says nothing about
+    learning: the test then skips the learning claim (after every other check has passed) with
+    the measured share, the threshold and the load average in the message; on a run in real
+    time the claim is asserted. The 3x gain sought
     is measured by bench/bench_hw_curriculum.py with the full curriculum, not here.
     """
     graph = HilGraph(REPO, free_tcp_endpoint(), free_tcp_endpoint(), seed=2,
@@ -153,10 +155,17 @@ def test_babble_and_refine_through_the_hardware_bridge_in_real_time(procs, tmp_p
 
     # Learning: see the docstring for the margin. It is a claim about a real-time run; when
     # the machine was too busy for one (the DAQ side counts ticks whose command came late),
-    # the run says nothing about learning and the test reports that instead of passing.
-    missed = d["daq_missed_deadlines"] / max(1, d["frames_received"])
+    # the run says nothing about learning and the claim is skipped, saying so with the numbers.
+    missed_n, frames_n = int(d["daq_missed_deadlines"]), int(d["frames_received"])
+    missed = missed_n / max(1, frames_n)
     if missed > MAX_MISSED_DEADLINES and not rmse[1:].min() < rmse[0]:
-        pytest.xfail(f"not real time: {missed:.0%} of DAQ ticks missed their command deadline "
-                     f"({d['daq_watchdog_trips']} watchdog trips, load average {os.getloadavg()[0]:.1f}); "
-                     f"RMSE {np.round(np.degrees(rmse), 1).tolist()} deg not judged")
-    assert rmse[1:].min() < rmse[0], np.degrees(rmse)
+        load_1, load_5, load_15 = os.getloadavg()
+        pytest.skip(f"learning claim not judged, the run was not real time: {missed_n} of {frames_n} DAQ ticks "
+                    f"({missed:.1%}) missed their command deadline, above the threshold of "
+                    f"{MAX_MISSED_DEADLINES:.0%}; {d['daq_watchdog_trips']} watchdog trips; load average "
+                    f"{load_1:.2f} {load_5:.2f} {load_15:.2f} (1/5/15 min) on {os.cpu_count()} CPUs; "
+                    f"RMSE per trial {np.round(np.degrees(rmse), 1).tolist()} deg; the other checks passed")
+    assert rmse[1:].min() < rmse[0], (
+        f"RMSE per trial {np.round(np.degrees(rmse), 1).tolist()} deg: no refined trial beats trial 1; "
+        f"{missed_n} of {frames_n} DAQ ticks ({missed:.1%}) missed their deadline (threshold "
+        f"{MAX_MISSED_DEADLINES:.0%}), so the run was real time")
