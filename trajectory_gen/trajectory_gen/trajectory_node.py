@@ -53,7 +53,7 @@ def _dyn(doc: str) -> dict:
 
 @dataclass(frozen=True)
 class GeneratorConfig:
-    """The node's parameters (names fixed by the interface contract where it names them)."""
+    """The node's parameters (names as docs/interfaces.md gives them where it names them)."""
 
     task: str = field(default="trot", metadata=_dyn("task kind: trot or orbit"))
     period: float = field(default=DEFAULT_PERIOD_S, metadata=_dyn("cycle period (s)"))
