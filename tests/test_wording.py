@@ -14,11 +14,14 @@ from conftest import REPO
 
 PATTERNS = (
     r"\bstops?[\s-]+[0-9]+",  # "stop 25", "stops 1-4", "stop-28"
-    r"this\s+stop",
+    r"(?:this|next|earlier|previous)\s+stops?\b",  # "this stop", "the next stop", "earlier stops'"
     r"the\s+issue",
     r"issue's",
     r"the\s+contract",
     r"contract's",
+    # "contract order", "interface contract", CONTRACT_TOPICS, _subscribe_contract; not the
+    # muscle words (cocontract_ridge, co-contraction, co_contraction, contracted, contracting).
+    r"(?<![a-z-])contract(?!ion|il|ed|ing)",
     r"ADDED_LATER",
     r"new\s+defaults?",
     r"iteration\s+[0-9]",
@@ -66,8 +69,15 @@ def test_the_patterns_find_what_they_are_meant_to_and_no_more():
         "f:2: stop 25", "f:3: stops 1", "f:3: stop-28", "f:4: new default"]
     assert wording_hits("f", "The Issue's goal; THE CONTRACT's order; ADDED_LATER = {}") == [
         "f:1: The Issue", "f:1: THE CONTRACT", "f:1: ADDED_LATER"]
+    assert wording_hits("f", "8 joints, contract order; the interface contract\nCONTRACT_TOPICS = ()\n"
+                             "def _subscribe_contract(self):\nthis stop; the next stop; Earlier stops' numbers") == [
+        "f:1: contract", "f:1: contract", "f:2: CONTRACT", "f:3: contract", "f:4: this stop", "f:4: next stop",
+        "f:4: Earlier stops"]
     assert not wording_hits("f", "the hard stops [-0.9, 0.9]; its extension stop (-52); solver iterations; "
                                  "the learner session; stopped at 3; nonstop 3")
+    assert not wording_hits("f", "cocontract_ridge = COCONTRACT_RIDGE; lifted by co-contraction; co_contraction; "
+                                 "the muscle contracted; contracting tendons; a contractile element; "
+                                 "the leg stops at its hard stop; the next stopped trial")
 
 
 def test_no_tracked_file_speaks_of_iterations_or_the_teams_process():
