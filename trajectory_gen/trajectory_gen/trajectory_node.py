@@ -130,8 +130,16 @@ class TrajectoryGenerator(Node):
         )
 
 
+def _executor():
+    # The node publishes only when its task changes, but with use_sim_time it takes every /clock
+    # message; the events executor does that with far less Python work per message.
+    from g2p_common.executor import SlicedEventsExecutor
+
+    return SlicedEventsExecutor()
+
+
 def main(args: list[str] | None = None) -> int:
-    return run_node(TrajectoryGenerator, args)
+    return run_node(TrajectoryGenerator, args, executor_factory=_executor)
 
 
 if __name__ == "__main__":
