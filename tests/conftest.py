@@ -109,6 +109,22 @@ def procs(tmp_path: Path, ros_domain: int, request: pytest.FixtureRequest) -> It
         print(p.dump())
 
 
+TIMING_RERUNS = 2
+"""How often a test marked ``timing`` is run again after a failure."""
+
+
+def pytest_collection_modifyitems(config, items):
+    """A test marked ``timing(reason)`` may rerun (pytest-rerunfailures' ``flaky``); no other test does."""
+    for item in items:
+        marker = item.get_closest_marker("timing")
+        if marker is None:
+            continue
+        reason = marker.kwargs.get("reason") or (marker.args[0] if marker.args else "")
+        if not reason:
+            raise pytest.UsageError(f"{item.nodeid}: @pytest.mark.timing needs its reason")
+        item.add_marker(pytest.mark.flaky(reruns=TIMING_RERUNS, reruns_delay=2))
+
+
 @pytest.hookimpl(wrapper=True, tryfirst=True)
 def pytest_runtest_makereport(item, call):
     rep = yield
