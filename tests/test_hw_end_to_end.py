@@ -30,7 +30,8 @@ from quad_hw_bridge.link import DaqLink, LinkConfig
 from quad_hw_bridge.loopback import free_tcp_endpoint, loopback_config, server_thread
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow,
-              pytest.mark.timing(reason="the DAQ runs in real time at 500 Hz; a loaded machine misses its deadlines and the run is skipped or judged on a late sample grid")]
+              pytest.mark.timing(reason="the DAQ runs in real time at 500 Hz; a loaded machine misses its "
+                                        "deadlines and the run is skipped or judged on a late sample grid")]
 
 BABBLE_S = 30.0
 TRIALS = 3
