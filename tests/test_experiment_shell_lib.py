@@ -147,6 +147,7 @@ def test_a_dead_node_is_named_with_its_log(tmp_path):
     assert not any(_alive(g) for g in _pids(tmp_path / ".pgids"))
 
 
+@pytest.mark.slow
 def test_a_hung_call_times_out_loudly(tmp_path):
     script = f"""
     G2P_LOG_DIR={tmp_path}/logs
