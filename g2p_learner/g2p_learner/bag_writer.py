@@ -12,7 +12,9 @@ the footer.
 
 Surviving ``kill -9``: the writer thread closes a chunk when it holds ``chunk_size_bytes`` or
 when its oldest message is ``flush_period_s`` old, and writes it to the file in one go (the
-file object buffers more than a chunk, so nothing reaches the file between chunks). A
+file object buffers more than a chunk, so nothing reaches the file between chunks). Having
+written what was queued, it lets the next messages gather for ``gather_period_s`` (5 ms)
+before it looks again: one wake-up for many messages. A
 process killed outright leaves a file that ends after its last complete chunk: no summary,
 no footer, but every chunk readable from the start (:mod:`g2p_learner.bag_reader` does).
 The MCAP file is locked (``flock``) while it is written, so that ``ros2 bag reindex``
@@ -63,6 +65,10 @@ class WriterConfig:
         compression: chunk compression, ``zstd``, ``lz4`` or ``none``.
         max_queue: messages waiting for the writer thread beyond which new ones are dropped.
         metadata_period_s: shortest wall time between rewrites of ``metadata.yaml``.
+        gather_period_s: once the writer thread has written what was queued, it waits this long
+            before it looks again, so that it wakes once for many messages instead of once for
+            each (a wake-up of the thread costs more than writing a message). A kill -9 can lose
+            up to ``flush_period_s`` plus this.
         ros_distro: written to the metadata.
         fsync_on_close: fsync the MCAP file and the metadata at close.
     """
@@ -72,6 +78,7 @@ class WriterConfig:
     compression: str = "zstd"
     max_queue: int = 100_000
     metadata_period_s: float = 1.0
+    gather_period_s: float = 0.005
     ros_distro: str = "jazzy"
     fsync_on_close: bool = True
 
@@ -87,6 +94,8 @@ class WriterConfig:
             raise ValueError(f"max_queue must be in [1, 10^7], got {self.max_queue}")
         if not 0 <= self.metadata_period_s <= 3600:
             raise ValueError(f"metadata_period_s must be in [0, 3600] s, got {self.metadata_period_s}")
+        if not 0 <= self.gather_period_s <= min(0.1, self.flush_period_s):
+            raise ValueError(f"gather_period_s must be in [0, min(0.1, flush_period_s)] s, got {self.gather_period_s}")
 
 
 @dataclasses.dataclass
@@ -321,6 +330,8 @@ class BagWriter:
                     self._flush_chunk()
                 if self._meta_dirty and now - self._last_meta_s >= self.config.metadata_period_s:
                     self._write_metadata()
+                if 0 < batch < 1000 and not closing and self.config.gather_period_s:
+                    time.sleep(self.config.gather_period_s)  # the queue is empty: let the next messages gather
             except Exception as exc:  # any failure of the disk or the encoder stops writing
                 self._fail(exc)
                 return

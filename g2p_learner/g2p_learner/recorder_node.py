@@ -11,17 +11,32 @@ subscribed to once a publisher is seen, with that publisher's reliability and du
 latched topic is received as latched). Every subscription has a deep history
 (``queue_depth``); a topic's ``offered_qos_profiles`` are its publishers' when its first
 message comes.
-Messages are taken as serialized bytes (``raw=True``: no deserialization) and handed to a
-:class:`g2p_learner.bag_writer.BagWriter`, whose own thread writes the chunks, so a callback
-never waits for the disk. A callback drains every subscription that has messages waiting,
-so one executor wake-up takes a whole control tick's messages.
+Messages are taken as serialized bytes (no deserialization) and handed to a
+:class:`g2p_learner.bag_writer.BagWriter`, whose own thread writes the chunks, so taking
+never waits for the disk.
+
+Taking: the recorded topics' subscriptions belong to the node but not to its executor. A
+thread of their own (``recorder-take``) waits on one rcl wait set over them (and a guard
+condition that wakes it for a topic found later and for the stop) and takes every message
+that is ready, without the executor's work per wake-up (most of the recorder's CPU when
+every message went through rclpy's Python wait sets). The executor,
+:class:`g2p_common.executor.SlicedEventsExecutor`, keeps the parameters, the timers
+(discovery, status) and, under ``use_sim_time``, the TimeSource's ``/clock``. The thread
+starts with the first turn of the executor and owns the per-topic counters and the
+writer's ``write`` until it is stopped: in ``before_shutdown`` (before the context goes
+down: a thread waiting in a wait set while the context shuts down can crash the process),
+in ``close`` or in ``destroy_node``; what is left is then taken by the caller. The
+subscriptions' events (message lost, incompatible QoS or type) are read by the thread every
+``_EVENT_POLL_S``.
 
 Times, as rosbag2 (Jazzy) stamps them: log time = receive time, publish time = the
 publisher's send time (DDS source timestamp). The receive time is the middleware's receive
-time stamp (system clock) normally, and the node clock (sim time from ``/clock``) when the
-node runs with ``use_sim_time`` (``ros2 bag record --use-sim-time``). Under sim time,
-messages that arrive before the first ``/clock`` are held and stamped with the first sim time
-seen, so that a bag's times never jump from 0.
+time stamp (system clock) normally, and the sim time when the node runs with
+``use_sim_time`` (``ros2 bag record --use-sim-time``): the time of the last ``/clock``
+message the recorder took (``/clock`` is taken first of the messages waiting together), or
+the node clock where ``/clock`` is not recorded. Under sim time, messages that arrive before
+the first ``/clock`` are held and stamped with the first sim time seen, so that a bag's
+times never jump from 0.
 
 Drops are counted three ways and reported at close, in the periodic status line and in
 ``metadata.yaml`` ``custom_data``: messages the writer queue refused (``max_queue``, disk too
@@ -47,7 +62,9 @@ from __future__ import annotations
 
 import dataclasses
 import re
+import struct
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,12 +72,15 @@ from typing import Any
 
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
-from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.event_handler import QoSSubscriptionEventType, UnsupportedEventTypeError
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_policy_name_from_kind
+from rclpy.type_support import check_is_valid_msg_type
 
 from g2p_common import qos
+from g2p_common.executor import SlicedEventsExecutor
 from g2p_common.node_main import run_node
 from g2p_common.params import ParamBinder
 from g2p_learner import bag_format, bag_reindex, msg_defs
@@ -88,6 +108,17 @@ GRAPH_TOPIC_QOS: dict[str, tuple[str, QoSProfile]] = {
     "/parameter_events": ("rcl_interfaces/msg/ParameterEvent", _PARAMETER_EVENTS_QOS),
 }
 """Type and QoS of the topics the recorder subscribes to at start (as docs/interfaces.md gives them)."""
+
+_WAIT_NS = 100_000_000
+"""Longest wait of the take thread (ns): it checks the context and polls the events at least this often."""
+_EVENT_POLL_S = 0.1
+"""Wall time between two reads of the subscriptions' events by the take thread (s)."""
+_EVENT_TYPES = (
+    ("message_lost", QoSSubscriptionEventType.RCL_SUBSCRIPTION_MESSAGE_LOST),
+    ("incompatible_qos", QoSSubscriptionEventType.RCL_SUBSCRIPTION_REQUESTED_INCOMPATIBLE_QOS),
+    ("incompatible_type", QoSSubscriptionEventType.RCL_SUBSCRIPTION_INCOMPATIBLE_TYPE),
+)
+"""The subscription events read, as rclpy's subscriptions read them by default (plus message lost)."""
 
 
 @dataclass(frozen=True)
@@ -156,6 +187,12 @@ def offered_qos(profile: QoSProfile) -> dict[str, Any]:
         avoid_ros_namespace_conventions=profile.avoid_ros_namespace_conventions)
 
 
+def clock_message_ns(data: bytes) -> int:
+    """The time (ns) in a serialized ``rosgraph_msgs/msg/Clock`` (CDR: a 4-byte header, then sec, nanosec)."""
+    sec, nanosec = struct.unpack_from("<iI" if data[1] & 1 else ">iI", data, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
 @dataclass
 class _Topic:
     """A recorded topic: its subscription and its loss counters."""
@@ -164,7 +201,8 @@ class _Topic:
     type_name: str
     cls: Any
     qos: QoSProfile
-    sub: Any = None
+    sub: Any = None          # the rcl subscription (not on the executor: the take thread takes it)
+    events: list = field(default_factory=list)  # (kind, rcl event handle)
     registered: bool = False
     single_publisher: bool = True
     last_seq: int = 0
@@ -208,17 +246,29 @@ class RecorderNode(Node):
         self._topics: dict[str, _Topic] = {}
         self._refused: set[str] = set()     # topics not recorded, already warned about
         self._pending: list[tuple[str, bytes, int]] = []  # received before the first /clock
+        self._sim_clock_ns = 0  # under sim time: the last /clock taken (0: none yet, the node clock then)
         self._clock = self.get_clock()
         self._closed = False
         self._start_wall = time.monotonic()
         self._last_status = (self._start_wall, 0)
         self._status_timer = None
+        # The take thread (see the module docstring): it takes the topics of ``_taking``, a list
+        # the executor's thread appends to under ``_taking_lock`` before triggering ``_wake``.
+        self._taking: list[_Topic] = []
+        self._taking_lock = threading.Lock()
+        self._taking_changed = True
+        self._wake = _rclpy.GuardCondition(self.context.handle)
+        self._stop_taking = threading.Event()
+        self._take_thread: threading.Thread | None = None
         # Wall-clock timers: under sim time the node clock stands still until /clock comes.
         steady = RosClock(clock_type=ClockType.STEADY_TIME)
         for name in cfg.topics:
             if name in GRAPH_TOPIC_QOS and self._wanted(name):
                 self._subscribe_graph_topic(name)
         self._discovery = self.create_timer(cfg.discovery_period, self._discover, clock=steady)
+        # The take thread starts with the executor's first turn: a node that never spins (or
+        # whose start is interrupted) never leaves a thread waiting in a wait set.
+        self._starter = self.create_timer(0.0, self._start_taking, clock=steady)
         if cfg.status_period > 0:
             self._status_timer = self.create_timer(cfg.status_period, self._log_status, clock=steady)
         what = "all topics" if cfg.all_topics else ", ".join(cfg.topics) + (f" + /{cfg.regex}/" if cfg.regex else "")
@@ -303,20 +353,20 @@ class RecorderNode(Node):
         topic = _Topic(name=name, type_name=type_name, cls=cls, qos=profile)
         if publishers is not None:
             self._register(topic, publishers)
-
-        def on_message(data: bytes, info: dict) -> None:
-            self._record(topic, data, info)
-            self._drain()
-
-        def on_lost(status: Any) -> None:
-            topic.dds_lost += int(status.total_count_change)
-
-        events = SubscriptionEventCallbacks(message_lost=on_lost)
-        try:
-            topic.sub = self.create_subscription(cls, name, on_message, profile, raw=True, event_callbacks=events)
-        except Exception:  # a middleware without the message-lost event: record without it
-            topic.sub = self.create_subscription(cls, name, on_message, profile, raw=True)
+        # A subscription of this node that its executor does not know: the take thread takes it.
+        check_is_valid_msg_type(cls)
+        with self.handle:
+            topic.sub = _rclpy.Subscription(self.handle, cls, name, profile.get_c_qos_profile())
+        for kind, event_type in _EVENT_TYPES:
+            try:
+                topic.events.append((kind, _rclpy.EventHandle(topic.sub, event_type)))
+            except UnsupportedEventTypeError:
+                pass  # a middleware without this event: record without it
         self._topics[name] = topic
+        with self._taking_lock:
+            self._taking.append(topic)
+            self._taking_changed = True
+        self._wake.trigger_guard_condition()
         self.get_logger().info(f"subscribed to {name} [{type_name}] "
                                f"({'reliable' if reliable else 'best effort'}{', latched' if latched else ''})")
 
@@ -345,7 +395,9 @@ class RecorderNode(Node):
             topic.last_seq = seq
         publish_ns = info.get("source_timestamp", 0)
         if self._sim_time:
-            log_ns = self._clock.now().nanoseconds
+            if topic.name == "/clock":
+                self._sim_clock_ns = clock_message_ns(data)
+            log_ns = self._sim_clock_ns or self._clock.now().nanoseconds
             if log_ns == 0:
                 self._pending.append((topic.name, data, publish_ns))
                 return
@@ -360,18 +412,95 @@ class RecorderNode(Node):
             self.writer.write(name, data, log_ns, publish_ns)
         self._pending.clear()
 
+    def _take_all(self, topic: _Topic) -> None:
+        sub = topic.sub
+        while True:
+            got = sub.take_message(topic.cls, True)
+            if got is None:
+                return
+            self._record(topic, got[0], got[1])
+
     def _drain(self) -> None:
-        """Take every message already waiting on any subscription (one wake-up, many messages)."""
-        for topic in self._topics.values():
-            sub = topic.sub
-            if sub is None:
-                continue
-            while True:
-                with sub.handle:
-                    got = sub.handle.take_message(topic.cls, True)
-                if got is None:
+        """Take every message already waiting on any subscription (the caller owns taking: no take thread runs)."""
+        for topic in sorted(self._topics.values(), key=lambda t: t.name != "/clock"):
+            if topic.sub is not None:
+                self._take_all(topic)
+        self._read_events()
+
+    def _read_events(self, topics: list[_Topic] | None = None) -> None:
+        """Read the subscriptions' events: count lost messages, warn of incompatible publishers."""
+        for topic in list(self._topics.values()) if topics is None else topics:
+            for kind, handle in topic.events:
+                status = handle.take_event()
+                if status is None or not status.total_count_change:
+                    continue
+                if kind == "message_lost":
+                    topic.dds_lost += int(status.total_count_change)
+                elif kind == "incompatible_qos":
+                    self.get_logger().warning(
+                        f"New publisher discovered on topic '{topic.name}', offering incompatible QoS. No messages "
+                        f"will be received from it. Last incompatible policy: "
+                        f"{qos_policy_name_from_kind(status.last_policy_kind)}")
+                else:
+                    self.get_logger().warning(
+                        f"Incompatible type on topic '{topic.name}', no messages will be sent to it.")
+
+    # ------------------------------------------------------------------ take thread
+    def _start_taking(self) -> None:
+        self._starter.cancel()
+        if self._take_thread is None and not self._closed:
+            self._take_thread = threading.Thread(target=self._take_loop, name="recorder-take")
+            self._take_thread.start()
+
+    def _take_loop(self) -> None:
+        """Wait on the subscriptions and take what is ready, until stopped (the take thread)."""
+        context = self.context
+        wait_set = None
+        taking: list[_Topic] = []
+        by_pointer: dict[int, _Topic] = {}
+        next_events = time.monotonic() + _EVENT_POLL_S
+        try:
+            while not self._stop_taking.is_set() and context.ok():
+                if self._taking_changed:
+                    with self._taking_lock:
+                        # /clock first: under sim time its message stamps those taken in the same turn.
+                        taking = sorted(self._taking, key=lambda t: t.name != "/clock")
+                        self._taking_changed = False
+                    wait_set = _rclpy.WaitSet(len(taking), 1, 0, 0, 0, 0, context.handle)
+                    by_pointer = {t.sub.pointer: t for t in taking}
+                wait_set.clear_entities()
+                for topic in taking:
+                    wait_set.add_subscription(topic.sub)
+                wait_set.add_guard_condition(self._wake)
+                wait_set.wait(_WAIT_NS)
+                if self._stop_taking.is_set():
                     break
-                self._record(topic, got[0], got[1])
+                for pointer in wait_set.get_ready_entities("subscription"):
+                    self._take_all(by_pointer[pointer])
+                now = time.monotonic()
+                if now >= next_events:
+                    next_events = now + _EVENT_POLL_S
+                    self._read_events(taking)
+        except Exception as exc:
+            if context.ok() and not self._stop_taking.is_set():
+                self.get_logger().error(f"the take thread stopped: {type(exc).__name__}: {exc}; "
+                                        f"messages are no longer recorded")
+
+    def _stop_take_thread(self) -> None:
+        """Stop and join the take thread; the calling thread owns taking from then on."""
+        self._stop_taking.set()
+        thread = self._take_thread
+        if thread is not None and thread is not threading.current_thread():
+            self._wake.trigger_guard_condition()
+            thread.join()
+
+    def before_shutdown(self) -> None:
+        """Stop the take thread while the context is up, and take what is still waiting."""
+        self._stop_take_thread()
+        try:
+            self._drain()
+        except Exception as exc:  # close() takes again and reports what was recorded
+            self.get_logger().warning(f"taking the last messages before shutdown failed: {type(exc).__name__}: {exc}")
 
     # ------------------------------------------------------------------ reporting
     def counters(self) -> dict[str, int]:
@@ -417,6 +546,7 @@ class RecorderNode(Node):
         if self._closed:
             return
         self._closed = True
+        self._stop_take_thread()
         try:
             self._drain()
         except Exception as exc:  # the context may be shut down already (signal): nothing more to take
@@ -443,9 +573,24 @@ class RecorderNode(Node):
             print(f"[{'ERROR' if summary.error else 'WARN' if lost else 'INFO'}] [recorder]: {text}",
                   file=sys.stderr, flush=True)
 
+    def destroy_node(self) -> None:
+        """Stop the take thread and destroy the subscriptions it took from, then the node."""
+        self._stop_take_thread()
+        for topic in self._topics.values():
+            for _, handle in topic.events:
+                handle.destroy_when_not_in_use()
+            topic.events = []
+            if topic.sub is not None:
+                topic.sub.destroy_when_not_in_use()
+                topic.sub = None
+        self._wake.destroy_when_not_in_use()
+        super().destroy_node()
+
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(RecorderNode, args)
+    # No subscription of the recorder's is on its executor but the TimeSource's /clock: the
+    # events executor dispatches it and the timers with less Python per wake-up.
+    return run_node(RecorderNode, args, executor_factory=SlicedEventsExecutor)
 
 
 if __name__ == "__main__":
