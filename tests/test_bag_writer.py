@@ -280,6 +280,7 @@ def _bad_bags(tmp_path: Path) -> dict[str, tuple[Path, type, str]]:
     return bags
 
 
+@pytest.mark.slow
 def test_bad_bags_raise_specific_errors_and_the_cli_says_so_in_one_line(tmp_path):
     for what, (path, error, text) in _bad_bags(tmp_path).items():
         with pytest.raises(error, match=text):

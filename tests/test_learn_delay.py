@@ -97,6 +97,7 @@ def _babbled(delay_s: float, seconds: float, **changes) -> InProcessRig:
     return rig
 
 
+@pytest.mark.slow
 def test_the_learner_measures_a_long_command_delay_and_follows_it(tmp_path):
     lines = []
     rig = InProcessRig(QUICK, PlantConfig(command_delay_s=0.02), rest_s=0.2, log=lines.append)

@@ -223,6 +223,7 @@ def test_the_summary_names_the_learners_preset(tmp_path):
     assert "preset" not in plain.files["summary_txt"].read_text()
 
 
+@pytest.mark.slow
 def test_recomputed_rmse_is_the_last_half_error(tmp_path):
     from g2p_learner.report import make_report
 
@@ -265,6 +266,7 @@ def test_joint_order_is_taken_from_the_names(tmp_path):
     np.testing.assert_allclose(rep.trials[1].rmse_rad, np.abs(offsets[1]), rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_figures_are_png_images(tmp_path):
     from g2p_learner.report import make_report
 

@@ -82,6 +82,7 @@ def test_trial_joint_paths_match_reference():
     assert rms <= 0.05, f"trial: {rms:.4f} deg RMS against the reference (max {worst:.3f})"
 
 
+@pytest.mark.slow
 def test_babbling_joint_paths_match_reference():
     rms, worst = horizon_error_deg("babble")
     assert rms <= 0.35, f"babbling: {rms:.4f} deg RMS against the reference (max {worst:.3f})"
