@@ -156,6 +156,7 @@ def test_ablation_table_numbers():
     assert "| 0 | 100 |" in md
 
 
+@pytest.mark.slow
 def test_tiny_ablation_through_the_bench(tmp_path):
     out = tmp_path / "abl"
     cmd = [sys.executable, str(BENCH), "--out", str(out), "--rows", "paper,paper+wide_maps", "--conditions", "plant",

@@ -31,8 +31,11 @@ from g2p_msgs.msg import MotorCommand
 from quad_hw_bridge.link import DaqLink, LinkConfig
 from quad_hw_bridge.loopback import free_tcp_endpoint
 
-pytestmark = [pytest.mark.ros, pytest.mark.faults,
-              pytest.mark.timing(reason="the DAQ runs in real time at 500 Hz; motors at zero is judged on its sample times with a 0.1 s margin for when the probe saw a fault begin, which a loaded machine can exceed")]
+pytestmark = [
+    pytest.mark.ros, pytest.mark.faults,
+    pytest.mark.timing(reason="the DAQ runs in real time at 500 Hz; motors at zero is judged on its sample times "
+                       "with a 0.1 s margin for when the probe saw a fault begin, which a loaded machine can exceed"),
+]
 
 DAQ_WATCHDOG_S = 0.05
 MARGIN_S = 0.1  # the probe's view of when a fault began may lag the DAQ by this much on a loaded machine
