@@ -14,6 +14,8 @@ the DAQ side: malformed ones (wrong length, NaN, inf) and stale ones (a non-zero
 than ``max_command_age`` behind this computer's clock; a zero stamp is an unstamped command
 and forwarded). Each kind is counted (``rejected_commands``, ``stale_commands``, and
 ``refused_since_good`` in ``/diagnostics``) and logged at most once a second with the count.
+The topics, the command checks and the services are the shared
+:class:`g2p_common.driver_front.DriverFront`; this node is its backend.
 """
 from __future__ import annotations
 
@@ -25,20 +27,17 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
-from std_srvs.srv import SetBool, Trigger
+from std_srvs.srv import SetBool
 
-from g2p_common import qos
-from g2p_common.messages import joint_state_msg, parse_motor_command, tendon_state_msg
+from g2p_common.driver_front import DriverFront, is_stale
 from g2p_common.names import N_JOINTS, N_TENDONS
 from g2p_common.node_main import run_node, spin_until_shutdown
 from g2p_common.params import ParamBinder
-from g2p_common.timeutil import ns_to_stamp
 from g2p_common.validate import BadArrayError
-from g2p_msgs.msg import MotorCommand, TendonState
+from g2p_msgs.msg import MotorCommand
 from quad_hw_bridge.bridge_core import DaqClockMap, StateDecoder
 from quad_hw_bridge.calibration import EncoderCalibration
 from quad_hw_bridge.daq_config import DEFAULT_COMMAND_ENDPOINT, DEFAULT_STATE_ENDPOINT
@@ -137,25 +136,19 @@ class HwBridgeNode(Node):
         self._estop = False
         self._by_stamp: collections.OrderedDict[int, StateFrame] = collections.OrderedDict()
         self._stamp_lock = threading.Lock()
-        self._counts = dict.fromkeys(("states", "published", "commands", "rejected_commands", "stale_commands",
-                                      "refused_since_good", "unmatched_commands", "daq_sessions", "link_downs",
-                                      "rt_refused"), 0)
         self._warned: set[str] = set()
         self._link_was_up = False
         self._last_log_s: dict[str, float] = {}
 
-        self._pub_tendon = self.create_publisher(TendonState, "/quad/tendon_state", qos.CONTROL)
-        self._pub_joints = self.create_publisher(JointState, "/quad/joint_states", qos.CONTROL)
-        self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.EVENTS)
-        self.create_subscription(MotorCommand, "/quad/motor_command", self._on_command, qos.CONTROL)
         # Services wait up to request_timeout for the DAQ side, so they and the diagnostics live
         # on a helper node spun in its own thread: the command path (this node) runs on an
         # events executor that never waits behind them.
         self._srv_node = Node("hw_bridge_services", context=self.context)
-        self._srv_node.create_service(Trigger, "/quad/reset", self._on_reset)
+        self.front = DriverFront(self, self, ("states", "published", "commands", "rejected_commands",
+                                              "stale_commands", "unmatched_commands", "daq_sessions", "link_downs",
+                                              "rt_refused"), service_node=self._srv_node)
+        self._counts = self.front.counts
         self._srv_node.create_service(SetBool, "/quad/estop", self._on_estop)
-        self._srv_node.create_service(SetBool, "/quad/pause", self._on_pause)
-        self._srv_node.create_service(Trigger, "/quad/step", self._on_step)
         self._srv_node.create_timer(cfg.diagnostics_period, self._publish_diagnostics)
         self._srv_executor = SingleThreadedExecutor(context=self.context)
         self._srv_executor.add_node(self._srv_node)
@@ -238,9 +231,7 @@ class HwBridgeNode(Node):
             self._by_stamp[stamp_ns] = f
             while len(self._by_stamp) > 256:
                 self._by_stamp.popitem(last=False)
-        stamp = ns_to_stamp(stamp_ns)
-        self._pub_tendon.publish(tendon_state_msg(state, stamp))
-        self._pub_joints.publish(joint_state_msg(state, stamp))
+        self.front.publish_state(state, stamp_ns)
         self._counts["published"] += 1
 
     def _check_consistency(self, f: StateFrame) -> None:
@@ -255,19 +246,20 @@ class HwBridgeNode(Node):
             self.get_logger().warning(f"the DAQ side runs at {1e9 / f.period_ns:g} Hz, control_rate says {rate:g} Hz;"
                                       " following the DAQ")
 
-    # --- ROS -> DAQ -----------------------------------------------------------------------
-    def _on_command(self, msg: MotorCommand) -> None:
-        try:
-            stamp_ns, voltage = parse_motor_command(msg)
-        except BadArrayError as exc:
-            self._refuse("rejected_commands", f"motor command rejected: {exc}")
+    # --- ROS -> DAQ (the front's backend) ---------------------------------------------------
+    def command_rejected(self, msg: MotorCommand, exc: BadArrayError) -> None:
+        """A malformed command (counted by the front): not forwarded."""
+        self._log_refused("rejected_commands", f"motor command rejected: {exc}")
+
+    def command(self, stamp_ns: int, voltage: np.ndarray) -> None:
+        """A well-formed command: forwarded to the DAQ side (limited) unless stale."""
+        now_ns = self.get_clock().now().nanoseconds
+        if is_stale(stamp_ns, now_ns, self._max_age_ns):
+            self.front.refuse("stale_commands")
+            self._log_refused("stale_commands", f"motor command stamped {(now_ns - stamp_ns) * 1e-9:.3f} s ago "
+                              f"(more than max_command_age {self._params.config.max_command_age:g} s) refused")
             return
-        age_ns = self.get_clock().now().nanoseconds - stamp_ns
-        if stamp_ns > 0 and age_ns > self._max_age_ns:
-            self._refuse("stale_commands", f"motor command stamped {age_ns * 1e-9:.3f} s ago (more than "
-                         f"max_command_age {self._params.config.max_command_age:g} s) refused")
-            return
-        self._counts["refused_since_good"] = 0
+        self.front.good_command()
         if self._estop:
             voltage = np.zeros(N_TENDONS)
         out = self.limiter.apply(voltage, time.monotonic())
@@ -278,14 +270,12 @@ class HwBridgeNode(Node):
         if self.link.send_command(out, answering):
             self._counts["commands"] += 1
 
-    def _refuse(self, counter: str, text: str) -> None:
-        self._counts[counter] += 1
-        self._counts["refused_since_good"] += 1
+    def _log_refused(self, counter: str, text: str) -> None:
         self._log_limited(counter, f"{text}; not forwarded, the DAQ side's watchdog stops the motors "
-                          f"({self._counts[counter]} so far, {self._counts['refused_since_good']} refused since "
+                          f"({self._counts[counter]} so far, {self.front.refused_since_good} refused since "
                           "the last good command)")
 
-    # --- services ---------------------------------------------------------------------------
+    # --- services (reset, pause and step: the front's backend) ------------------------------
     def _request(self, req: Request) -> tuple[bool, str]:
         request_id = self.link.request(req)
         deadline = time.monotonic() + self._params.config.request_timeout
@@ -296,13 +286,11 @@ class HwBridgeNode(Node):
         return False, (f"the DAQ side did not acknowledge within {self._params.config.request_timeout:g} s "
                        f"(link {'up' if self.link.link_up() else 'down'}); the request stays queued")
 
-    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+    def reset(self) -> tuple[bool, str]:
+        """/quad/reset: ask the DAQ side to reset; the bridge's limiter starts again from 0 V."""
         ok, why = self._request(Request.RESET)
         self.limiter.zero(time.monotonic())
-        response.success = ok
-        response.message = "reset: motors off, robot in its initial state" if ok else f"reset failed: {why}"
-        (self.get_logger().info if ok else self.get_logger().error)(response.message)
-        return response
+        return ok, "reset: motors off, robot in its initial state" if ok else f"reset failed: {why}"
 
     def _on_estop(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         if request.data:
@@ -323,15 +311,13 @@ class HwBridgeNode(Node):
             self.get_logger().warning(response.message)
         return response
 
-    def _on_pause(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
-        response.success = False
-        response.message = "a real robot cannot be paused (hw_bridge); use /quad/estop to stop the motors"
-        return response
+    def pause(self, paused: bool) -> tuple[bool, str]:
+        """/quad/pause: refused."""
+        return False, "a real robot cannot be paused (hw_bridge); use /quad/estop to stop the motors"
 
-    def _on_step(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        response.success = False
-        response.message = "single-stepping exists only in simulation (sim_driver)"
-        return response
+    def step(self) -> tuple[bool, str]:
+        """/quad/step: refused."""
+        return False, "single-stepping exists only in simulation (sim_driver)"
 
     # --- diagnostics ------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
@@ -350,7 +336,7 @@ class HwBridgeNode(Node):
             status.level = DiagnosticStatus.OK
             status.message = "idle (DAQ watchdog holds motors at zero)" if faults else "commanding"
         values = {
-            **self._counts, "link_up": up, "estop_latched": self._estop or bool(faults & Fault.ESTOP),
+            "link_up": up, "estop_latched": self._estop or bool(faults & Fault.ESTOP),
             "daq_session": f"{self.link.session:08x}", "daq_faults": repr(faults),
             "frames_received": s.received, "frames_lost": s.lost, "frames_old": s.old, "frames_rejected": s.rejected,
             "frames_rejected_by_reason": repr(s.rejected_by_reason), "send_dropped": s.send_dropped,
@@ -364,10 +350,7 @@ class HwBridgeNode(Node):
         }
         if f is not None:
             values.update({f"daq_{c.name.lower()}": int(f.counters[c]) for c in Counter})
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._pub_diag.publish(msg)
+        self.front.publish_diagnostics(status, values, self.get_clock().now().nanoseconds)
 
     def _log_limited(self, key: str, text: str, period_s: float = 1.0) -> None:
         now = time.monotonic()
@@ -385,7 +368,7 @@ class HwBridgeNode(Node):
         self._srv_node.destroy_node()
         self.link.close()
         self._zmq_ctx.term()
-        self.get_logger().info(f"hw_bridge stopping: {self._counts}, link {self.link.stats}")
+        self.get_logger().info(f"hw_bridge stopping: {self.front.counters()}, link {self.link.stats}")
 
 
 def main(args: list[str] | None = None) -> int:

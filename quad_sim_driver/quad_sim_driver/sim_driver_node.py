@@ -24,7 +24,8 @@ an unstamped command and taken). Only good commands feed the watchdog: after
 commands came meanwhile (the warning says how many). A diverging simulation is reset, logged
 as an error and never published. Services: ``/quad/reset`` (std_srvs/Trigger), ``/quad/pause``
 (std_srvs/SetBool), ``/quad/step`` (std_srvs/Trigger, one tick while paused). Counters are
-published on ``/diagnostics``.
+published on ``/diagnostics``. The topics, the command checks and the services are the shared
+:class:`g2p_common.driver_front.DriverFront`; this node is its backend.
 """
 from __future__ import annotations
 
@@ -33,22 +34,20 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import JointState
-from std_srvs.srv import SetBool, Trigger
 
 from g2p_common import qos
+from g2p_common.driver_front import CommandWatchdog, DriverFront, is_stale
 from g2p_common.executor import SlicedEventsExecutor
-from g2p_common.messages import joint_state_msg, parse_motor_command, tendon_state_msg
 from g2p_common.names import N_TENDONS
 from g2p_common.node_main import run_node
 from g2p_common.params import ParamBinder
 from g2p_common.timeutil import NS_PER_S, ns_to_stamp, stamp_to_ns
 from g2p_common.validate import BadArrayError
-from g2p_msgs.msg import MotorCommand, TendonState
+from g2p_msgs.msg import MotorCommand
 from quad_sim_driver.plant import PhysicsError, PlantConfig, QuadPlant, validate_config
 
 CLOCK_MODES = ("lockstep", "realtime")
@@ -162,29 +161,21 @@ class SimDriverNode(Node):
         self._lockstep = cfg.clock_mode == "lockstep"
         steps_per_tick = round(cfg.physics_rate / cfg.control_rate)
         self._period_s = steps_per_tick / cfg.physics_rate
-        self._watchdog_ns = round(cfg.watchdog_timeout * NS_PER_S)
+        self._watchdog = CommandWatchdog(round(cfg.watchdog_timeout * NS_PER_S))
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
 
-        self._pub_tendon = self.create_publisher(TendonState, "/quad/tendon_state", qos.CONTROL)
-        self._pub_joints = self.create_publisher(JointState, "/quad/joint_states", qos.CONTROL)
+        self.front = DriverFront(self, self, (
+            "ticks", "commands", "stale_commands", "future_commands", "rejected_commands", "lockstep_timeouts",
+            "watchdog_trips", "physics_resets", "missed_deadlines"))
+        self._counts = self.front.counts
+        self._pub_joints = self.front.pub_joints  # tests wait on its subscriptions
         self._pub_clock = self.create_publisher(ClockMsg, "/clock", qos.CONTROL)
-        self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.EVENTS)
-        self.create_subscription(MotorCommand, "/quad/motor_command", self._on_command, qos.CONTROL)
-        self.create_service(Trigger, "/quad/reset", self._on_reset)
-        self.create_service(SetBool, "/quad/pause", self._on_pause)
-        self.create_service(Trigger, "/quad/step", self._on_step)
 
         self._paused = cfg.start_paused
         self._started = False  # lockstep: first tick published
         self._await_ns = -1  # lockstep: stamp of the tick whose command we wait for
         self._have_command = False  # lockstep: the awaited command arrived (while paused)
         self._published_wall = time.monotonic()
-        self._last_cmd_ns = 0
-        self._driven = False  # motors got a command since start or the last watchdog trip
-        self._refused_since_good = 0  # commands refused or stale since the last good one
-        self._counts = dict.fromkeys(
-            ("ticks", "commands", "stale_commands", "future_commands", "rejected_commands", "lockstep_timeouts",
-             "watchdog_trips", "physics_resets", "missed_deadlines"), 0)
         self._start_wall = time.monotonic()
         self._start_sim_s = self.plant.time_s
         # Per-tick wall time: the driver's own work, and (lockstep) the wait for the graph.
@@ -210,7 +201,7 @@ class SimDriverNode(Node):
     # --- configuration -------------------------------------------------------------------
     def _on_config(self, cfg: DriverConfig) -> None:
         self.plant.set_config(plant_config(cfg))
-        self._watchdog_ns = round(cfg.watchdog_timeout * NS_PER_S)
+        self._watchdog.timeout_ns = round(cfg.watchdog_timeout * NS_PER_S)
         self.get_logger().info(
             f"plant changed: mass x{cfg.mass_scale:g}, damping x{cfg.damping_scale:g}, "
             f"friction x{cfg.friction_scale:g}, motor strength {list(cfg.motor_strength)}, "
@@ -220,10 +211,8 @@ class SimDriverNode(Node):
     # --- ticks -----------------------------------------------------------------------------
     def _publish(self, state) -> None:
         t_ns = self.plant.time_ns
-        stamp = ns_to_stamp(t_ns)
-        self._pub_tendon.publish(tendon_state_msg(state, stamp))
-        self._pub_joints.publish(joint_state_msg(state, stamp))
-        self._pub_clock.publish(ClockMsg(clock=stamp))
+        self.front.publish_state(state, t_ns)
+        self._pub_clock.publish(ClockMsg(clock=ns_to_stamp(t_ns)))
         self._await_ns = t_ns
         self._have_command = False
         self._started = True
@@ -238,14 +227,14 @@ class SimDriverNode(Node):
 
     def _advance_untimed(self) -> None:
         now_ns = self.plant.time_ns
-        if self._driven and now_ns - self._last_cmd_ns >= self._watchdog_ns:
+        if self._watchdog.expired(now_ns):
             self.plant.write(np.zeros(N_TENDONS))
-            self._driven = False
             self._counts["watchdog_trips"] += 1
-            refused = (f", {self._refused_since_good} refused or stale since the last good one"
-                       if self._refused_since_good else "")
+            refused_n = self.front.refused_since_good
+            refused = f", {refused_n} refused or stale since the last good one" if refused_n else ""
+            silent_s = (now_ns - self._watchdog.last_good_ns) / NS_PER_S
             self.get_logger().warning(
-                f"no good motor command for {(now_ns - self._last_cmd_ns) / NS_PER_S:.3f} s of sim time{refused}: "
+                f"no good motor command for {silent_s:.3f} s of sim time{refused}: "
                 f"motors off (trip #{self._counts['watchdog_trips']})",
                 throttle_duration_sec=2.0,
             )
@@ -263,8 +252,7 @@ class SimDriverNode(Node):
     def _reset_plant(self) -> None:
         """Reset the plant and publish a fresh tick (sim time goes on; motors off)."""
         self.plant.reset()
-        self._driven = False
-        self._last_cmd_ns = self.plant.time_ns
+        self._watchdog.disarm(self.plant.time_ns)
         self.plant.step(self._period_s)  # a new stamp for the new state
         self._counts["ticks"] += 1
         self._publish(self.plant.read())
@@ -275,7 +263,7 @@ class SimDriverNode(Node):
         if self._started and time.monotonic() - self._published_wall < self._params.config.lockstep_timeout:
             return  # the awaited command is not late yet (the graph is not asked: that costs)
         if self.count_publishers("/quad/motor_command") == 0 or (
-            not self._started and self._pub_joints.get_subscription_count() == 0
+            not self._started and self.front.pub_joints.get_subscription_count() == 0
         ):
             # Nobody commands (or nobody listens yet): wait without advancing sim time.
             self._published_wall = time.monotonic()
@@ -303,26 +291,23 @@ class SimDriverNode(Node):
         self._next_deadline += self._period_s
         self._advance()
 
-    # --- commands ------------------------------------------------------------------------------
-    def _on_command(self, msg: MotorCommand) -> None:
-        try:
-            stamp_ns, voltage = parse_motor_command(msg)
-        except BadArrayError as exc:
-            self._counts["rejected_commands"] += 1
-            self._refused_since_good += 1
-            self.get_logger().warning(
-                f"motor command rejected ({exc}); {self._holding()} "
-                f"({self._counts['rejected_commands']} rejected so far)",
-                throttle_duration_sec=2.0,
-            )
-            # A malformed command for the awaited tick still settles it: the last good one holds.
-            if (self._lockstep and self._started and not self._have_command
-                    and stamp_to_ns(msg.header.stamp) == self._await_ns):
-                self._command_settled()
-            return
-        if not self._lockstep and stamp_ns > 0 and self.plant.time_ns - stamp_ns > self._watchdog_ns:
-            self._counts["stale_commands"] += 1
-            self._refused_since_good += 1
+    # --- commands (the front's backend) --------------------------------------------------------
+    def command_rejected(self, msg: MotorCommand, exc: BadArrayError) -> None:
+        """A malformed command (counted by the front): log it; the last good command holds."""
+        self.get_logger().warning(
+            f"motor command rejected ({exc}); {self._holding()} "
+            f"({self._counts['rejected_commands']} rejected so far)",
+            throttle_duration_sec=2.0,
+        )
+        # A malformed command for the awaited tick still settles it: the last good one holds.
+        if (self._lockstep and self._started and not self._have_command
+                and stamp_to_ns(msg.header.stamp) == self._await_ns):
+            self._command_settled()
+
+    def command(self, stamp_ns: int, voltage: np.ndarray) -> None:
+        """A well-formed command: refused if stale (or, in lockstep, not for the awaited tick)."""
+        if not self._lockstep and is_stale(stamp_ns, self.plant.time_ns, self._watchdog.timeout_ns):
+            self.front.refuse("stale_commands")
             self.get_logger().warning(
                 f"motor command stamped {stamp_ns / NS_PER_S:.3f} s is older than watchdog_timeout "
                 f"(sim time {self.plant.time_s:.3f} s): refused; {self._holding()} "
@@ -332,8 +317,7 @@ class SimDriverNode(Node):
             return
         if self._lockstep:
             if not self._started or stamp_ns < self._await_ns or self._have_command:
-                self._counts["stale_commands"] += 1
-                self._refused_since_good += 1
+                self.front.refuse("stale_commands")
                 return
             if stamp_ns > self._await_ns:
                 self._counts["future_commands"] += 1
@@ -352,12 +336,12 @@ class SimDriverNode(Node):
     def _accept(self, voltage: np.ndarray) -> None:
         self.plant.write(voltage)
         self._counts["commands"] += 1
-        self._last_cmd_ns = self.plant.time_ns
-        self._driven = True
-        self._refused_since_good = 0
+        self._watchdog.feed(self.plant.time_ns)
+        self.front.good_command()
 
     def _holding(self) -> str:
-        return "holding the last good command until the watchdog trips" if self._driven else "motors stay off"
+        return ("holding the last good command until the watchdog trips" if self._watchdog.driven
+                else "motors stay off")
 
     def _command_settled(self) -> None:
         """Lockstep: the awaited tick has its command (or holds the last one); go on unless paused."""
@@ -365,44 +349,39 @@ class SimDriverNode(Node):
         if not self._paused:
             self._advance()
 
-    # --- services ------------------------------------------------------------------------------
-    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+    # --- services (the front's backend) --------------------------------------------------------
+    def reset(self) -> tuple[bool, str]:
+        """/quad/reset: the plant back to its initial state; sim time goes on."""
         self._reset_plant()
-        response.success = True
-        response.message = f"reset at t={self.plant.time_s:.3f} s (sim time goes on); motors off"
-        self.get_logger().info(response.message)
-        return response
+        return True, f"reset at t={self.plant.time_s:.3f} s (sim time goes on); motors off"
 
-    def _on_pause(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+    def pause(self, paused: bool) -> tuple[bool, str]:
+        """/quad/pause: stop or resume sim time."""
         was = self._paused
-        self._paused = bool(request.data)
-        response.success = True
-        response.message = f"{'paused' if self._paused else 'running'} at t={self.plant.time_s:.3f} s"
+        self._paused = paused
+        message = f"{'paused' if self._paused else 'running'} at t={self.plant.time_s:.3f} s"
         if was and not self._paused:
             self._published_wall = time.monotonic()
             if self._lockstep and self._have_command:
                 self._advance()
             elif not self._lockstep:
                 self._next_deadline = time.monotonic() + self._period_s
-        return response
+        return True, message
 
-    def _on_step(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+    def step(self) -> tuple[bool, str]:
+        """/quad/step: one tick while paused."""
         if not self._paused:
-            response.success = False
-            response.message = "not paused: pause first with /quad/pause (data: true)"
-            return response
+            return False, "not paused: pause first with /quad/pause (data: true)"
         if self._lockstep and not self._started:
             self._publish(self.plant.read())
         else:
             self._advance()
-        response.success = True
-        response.message = f"stepped to t={self.plant.time_s:.3f} s"
-        return response
+        return True, f"stepped to t={self.plant.time_s:.3f} s"
 
     # --- diagnostics ---------------------------------------------------------------------------
     def counters(self) -> dict[str, int]:
-        """A copy of the event counters."""
-        return dict(self._counts)
+        """A copy of the event counters (with ``refused_since_good``)."""
+        return self.front.counters()
 
     def _publish_diagnostics(self) -> None:
         wall = time.monotonic() - self._start_wall
@@ -411,8 +390,7 @@ class SimDriverNode(Node):
             level=DiagnosticStatus.OK, name="sim_driver", hardware_id="mujoco",
             message="paused" if self._paused else self._params.config.clock_mode,
         )
-        values = {**self._counts, "refused_since_good": self._refused_since_good,
-                  "sim_time_s": f"{self.plant.time_s:.3f}",
+        values = {"sim_time_s": f"{self.plant.time_s:.3f}",
                   "real_time_factor": f"{sim / wall:.2f}" if wall > 0 else "0",
                   "tick_work_ms": f"{1e3 * self._busy_s / max(self._timed_ticks, 1):.3f}",
                   "command_wait_ms": f"{1e3 * self._wait_s / max(self._timed_waits, 1):.3f}"}
@@ -420,10 +398,7 @@ class SimDriverNode(Node):
         self._timed_ticks = self._timed_waits = 0
         if any(self._counts[k] for k in ("rejected_commands", "lockstep_timeouts", "physics_resets")):
             status.level = DiagnosticStatus.WARN
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = ns_to_stamp(self.plant.time_ns)
-        self._pub_diag.publish(msg)
+        self.front.publish_diagnostics(status, values, self.plant.time_ns)
 
     def close(self) -> None:
         """Motors off; log the counters."""
