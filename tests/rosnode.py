@@ -48,7 +48,12 @@ class TestNode:
 
     def close(self) -> None:
         self._running = False
-        self._thread.join(5)
+        # The node is destroyed only once the spinning thread has left the executor: destroying
+        # it under a wait can crash the test process.
+        self._thread.join(30)
+        if self._thread.is_alive():
+            raise RuntimeError(f"{self.node.get_name()}: the spinning thread did not stop within 30 s")
+        self.executor.shutdown()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
 
