@@ -14,6 +14,7 @@
 set -euo pipefail
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 G2P_COMMAND_LINE="$0 $*"
+G2P_WALL_START=$(date +%s.%N)
 # shellcheck source=lib/common.sh
 source "$REPO/scripts/lib/common.sh"
 # shellcheck source=lib/experiment.sh
@@ -50,4 +51,8 @@ g2p_exp_start_graph
 g2p_exp_babble
 g2p_exp_refine "$G2P_TRIALS"
 g2p_exp_finish
+# Robot time against wall time, start-up and report included.
+g2p_say "$(awk -v t0="$G2P_WALL_START" -v t1="$(date +%s.%N)" -v b="$G2P_BABBLE_S" -v n="$G2P_TRIALS" \
+  -v s="$G2P_TRIAL_S" 'BEGIN { w = t1 - t0; r = b + n * s;
+    printf "%g s of robot time (babbling and trials) in %d min %02d s of wall time, start-up and report included: %.1fx real time", r, int(w / 60), int(w) % 60, r / w }')"
 g2p_say "done: results in $G2P_OUT"

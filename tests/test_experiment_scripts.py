@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import re
 import signal
 import subprocess
 import time
@@ -185,6 +186,9 @@ def test_experiment_and_adaptation_scripts_side_by_side(tmp_path):
     assert "Trial 1 runs the maps trained on babbling alone" in stdout
     assert "[g2p] refine trial 2/2" in stdout and "x wall" in stdout
     assert " s robot, ~" in stdout and " wall" in stdout.split("| left ", 1)[1]  # time left and its estimate
+    # The final summary: robot time (40 s of babbling, 2 trials of 4 s) against wall time.
+    assert re.search(r"48 s of robot time \(babbling and trials\) in \d+ min \d\d s of wall time, start-up and "
+                     r"report included: \d+\.\dx real time", exp_stderr.read_text()), exp_stderr.read_text()[-2000:]
 
     # The adaptation: the plant change recorded, split into phases, judged.
     rows = _check_results(ad_out, 5)

@@ -12,7 +12,7 @@ import time
 
 import pytest
 from conftest import wait_for
-from learn_graph import PY, UNCLEAN, ActionProbe, data_set_size, start_graph, start_learner, wait_ready
+from learn_graph import PY, UNCLEAN, ActionProbe, data_set_size, start_graph, start_learner, wait_future, wait_ready
 from rosnode import TestNode
 
 from g2p_learner.jobs import BABBLE_JOB, REFINE_JOB, Job, JobBoard, check_babble, check_refine
@@ -66,21 +66,28 @@ def test_a_second_caller_is_refused_at_once_and_changes_nothing(procs, tmp_path)
     learner = start_graph(procs, tmp_path, seed=6)
     wait_ready(procs, learner)
     with TestNode("caller_a") as a, TestNode("caller_b") as b:
+        # The second caller's clients are matched before the first run starts, so that its
+        # calls reach the learner at once: a quiet machine runs the graph several times faster
+        # than real time, and a client found during the run could come after its end.
         goals = ActionProbe(b, Babbling, "/g2p/babbling")
+        assert goals.client.wait_for_server(timeout_sec=60)
+        babble_b = b.node.create_client(Babble, "/g2p/babble")
+        refine_b = b.node.create_client(Refine, "/g2p/refine")
+        assert babble_b.wait_for_service(timeout_sec=60) and refine_b.wait_for_service(timeout_sec=60)
         first: dict = {}
-        t = _call_in_thread(a, Babble, "/g2p/babble", Babble.Request(duration=12.0, seed=6), first)
-        wait_for(lambda: "babbling for 12 s" in procs.output(learner), 60, "the first babbling run to start")
+        t = _call_in_thread(a, Babble, "/g2p/babble", Babble.Request(duration=60.0, seed=6), first)
+        wait_for(lambda: "babbling for 60 s" in procs.output(learner), 60, "the first babbling run to start")
         t0 = time.monotonic()
-        second = b.call(Babble, "/g2p/babble", Babble.Request(duration=2.0, seed=1), timeout_s=60)
+        second = wait_future(babble_b.call_async(Babble.Request(duration=2.0, seed=1)), 60, "the second babble")
         refused_s = time.monotonic() - t0
-        refine = b.call(Refine, "/g2p/refine", Refine.Request(trials=1, trial_duration=2.0), timeout_s=60)
+        refine = wait_future(refine_b.call_async(Refine.Request(trials=1, trial_duration=2.0)), 60, "the refine")
         goal = goals.send(Babbling.Goal(duration=2.0, seed=1))
         t.join(300)
     assert "response" in first, first
     assert first["response"].success, first["response"].message
     # Refused at once, saying what runs and how far it has got.
     assert not second.success and refused_s < 10, (second.message, refused_s)
-    assert re.match(r"busy: babble running \(service /g2p/babble\), (training, )?[0-9.]+ s of 12 s robot time$",
+    assert re.match(r"busy: babble running \(service /g2p/babble\), (training, )?[0-9.]+ s of 60 s robot time$",
                     second.message), second.message
     assert not refine.success and refine.message.startswith("busy: babble running"), refine.message
     assert not goal.accepted
@@ -96,6 +103,8 @@ def test_a_second_caller_is_refused_at_once_and_changes_nothing(procs, tmp_path)
     assert r.results[0].trial == 1 and r.results[0].dataset_size > first["response"].samples
 
 
+@pytest.mark.timing(reason="the dead caller is seen through its participant's 2 s DDS lease, in wall time, and "
+                           "the job must stop within 60 s of the kill")
 def test_a_killed_caller_stops_its_job_which_keeps_what_it_learned(procs, tmp_path):
     learner = start_graph(procs, tmp_path, seed=8)
     wait_ready(procs, learner)

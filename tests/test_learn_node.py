@@ -145,6 +145,8 @@ def test_bad_requests_are_refused_with_reasons_and_nothing_is_lost(procs, tmp_pa
 
 def test_resume_continues_from_the_checkpoint(procs, tmp_path):
     learner = _start_graph(procs, tmp_path, seed=5, learner_args=LIGHT)
+    # The babbling run can end before the latched task reaches the learner; the refine needs it.
+    wait_for(lambda: "task 'trot'" in procs.output(learner), 60, "the learner to get the task")
     with TestNode("learn_probe") as tn:
         assert tn.call(Babble, "/g2p/babble", Babble.Request(duration=6.0, seed=5), timeout_s=300).success
         r = tn.call(Refine, "/g2p/refine", Refine.Request(trials=1, trial_duration=3.0), timeout_s=300)
