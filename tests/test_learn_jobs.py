@@ -103,8 +103,6 @@ def test_a_second_caller_is_refused_at_once_and_changes_nothing(procs, tmp_path)
     assert r.results[0].trial == 1 and r.results[0].dataset_size > first["response"].samples
 
 
-@pytest.mark.timing(reason="the dead caller is seen through its participant's 2 s DDS lease, in wall time, and "
-                           "the job must stop within 60 s of the kill")
 def test_a_killed_caller_stops_its_job_which_keeps_what_it_learned(procs, tmp_path):
     learner = start_graph(procs, tmp_path, seed=8)
     wait_ready(procs, learner)

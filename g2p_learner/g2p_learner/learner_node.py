@@ -102,6 +102,7 @@ _PROGRESS_S = 0.5  # wall s between an action's feedback messages during a phase
 _CLOSE_WAIT_S = 60.0  # wall s a shutdown waits for a training under way
 _SHUTDOWN = "the node is shutting down"
 _SERVICE_THREADS = 4  # one runs the job; the others answer (and refuse) meanwhile
+_UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # the node name rmw gives an endpoint whose node is not known yet
 
 
 @dataclass(frozen=True)
@@ -336,9 +337,17 @@ class LearnerNode(Node):
             # watch the clients listed now.
             self._watched[id(job)] = (service, now)
             return
-        if not callers.keys() & now.keys():
-            names = ", ".join(sorted(set(callers.values())))
-            job.request_stop(f"the caller left the graph (node {names})")
+        still = callers.keys() & now.keys()
+        if not still:
+            known = sorted(set(callers.values()) - {_UNKNOWN_NODE})
+            who = f"node {', '.join(known)}" if known else "its node's name was not in the graph yet"
+            job.request_stop(f"the caller left the graph ({who})")
+            return
+        # A client listed before its node's name reached the graph carries rmw's placeholder
+        # name: take the real one once the graph has it.
+        for gid in still:
+            if callers[gid] == _UNKNOWN_NODE and now[gid] != _UNKNOWN_NODE:
+                callers[gid] = now[gid]
 
     def _wait_phase(self, job: Job, phase) -> None:
         """Wait until the phase ends or the job is asked to stop (by a cancel, a caller that
