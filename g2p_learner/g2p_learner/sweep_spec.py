@@ -293,13 +293,7 @@ def _seeds(raw: Any) -> tuple[int, ...]:
 
 
 def _group(raw: Mapping, name: str) -> dict[str, Any]:
-    value = raw.get(name, {}) or {}
-    if not isinstance(value, Mapping):
-        raise SpecError(f"{name}: expected a mapping of settings, got {value!r}")
-    for k in value:
-        if not isinstance(k, str):
-            raise SpecError(f"{name}: setting names are text, got {k!r}")
-    return dict(value)
+    return _settings_mapping(name, raw.get(name, {}) or {})
 
 
 AXIS_FORMS = ("an axis is GROUP.NAME (a list of values), GROUP (a list of mappings of settings, or "
