@@ -135,11 +135,16 @@ class DriverFront:
         services.create_service(Trigger, STEP_SERVICE, self._on_step)
 
     # --- state out ---------------------------------------------------------------------------
-    def publish_state(self, state: RobotState, stamp_ns: int) -> None:
-        """Publish ``state`` stamped ``stamp_ns``: tendon state first, then joint states."""
+    def publish_state(self, state: RobotState, stamp_ns: int):
+        """Publish ``state`` stamped ``stamp_ns``: tendon state first, then joint states.
+
+        Returns:
+            the stamp as a ``builtin_interfaces/Time`` (for more messages of the same tick).
+        """
         stamp = ns_to_stamp(stamp_ns)
         self.pub_tendon.publish(tendon_state_msg(state, stamp))
         self.pub_joints.publish(joint_state_msg(state, stamp))
+        return stamp
 
     def counters(self) -> dict[str, int]:
         """A copy of the event counters, with ``refused_since_good``."""

@@ -45,7 +45,7 @@ from g2p_common.executor import SlicedEventsExecutor
 from g2p_common.names import N_TENDONS
 from g2p_common.node_main import run_node
 from g2p_common.params import ParamBinder
-from g2p_common.timeutil import NS_PER_S, ns_to_stamp, stamp_to_ns
+from g2p_common.timeutil import NS_PER_S, stamp_to_ns
 from g2p_common.validate import BadArrayError
 from g2p_msgs.msg import MotorCommand
 from quad_sim_driver.plant import PhysicsError, PlantConfig, QuadPlant, validate_config
@@ -211,8 +211,8 @@ class SimDriverNode(Node):
     # --- ticks -----------------------------------------------------------------------------
     def _publish(self, state) -> None:
         t_ns = self.plant.time_ns
-        self.front.publish_state(state, t_ns)
-        self._pub_clock.publish(ClockMsg(clock=ns_to_stamp(t_ns)))
+        stamp = self.front.publish_state(state, t_ns)
+        self._pub_clock.publish(ClockMsg(clock=stamp))
         self._await_ns = t_ns
         self._have_command = False
         self._started = True
