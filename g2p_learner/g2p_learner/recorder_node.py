@@ -187,6 +187,10 @@ def offered_qos(profile: QoSProfile) -> dict[str, Any]:
         avoid_ros_namespace_conventions=profile.avoid_ros_namespace_conventions)
 
 
+def _clock_first(topics) -> list:
+    """The topics with /clock first: its time stamps the messages taken with it under sim time."""
+    return sorted(topics, key=lambda t: t.name != "/clock")
+
 def clock_message_ns(data: bytes) -> int:
     """The time (ns) in a serialized ``rosgraph_msgs/msg/Clock`` (CDR: a 4-byte header, then sec, nanosec)."""
     sec, nanosec = struct.unpack_from("<iI" if data[1] & 1 else ">iI", data, 4)
@@ -422,7 +426,7 @@ class RecorderNode(Node):
 
     def _drain(self) -> None:
         """Take every message already waiting on any subscription (the caller owns taking: no take thread runs)."""
-        for topic in sorted(self._topics.values(), key=lambda t: t.name != "/clock"):
+        for topic in _clock_first(self._topics.values()):
             if topic.sub is not None:
                 self._take_all(topic)
         self._read_events()
@@ -464,7 +468,7 @@ class RecorderNode(Node):
                 if self._taking_changed:
                     with self._taking_lock:
                         # /clock first: under sim time its message stamps those taken in the same turn.
-                        taking = sorted(self._taking, key=lambda t: t.name != "/clock")
+                        taking = _clock_first(self._taking)
                         self._taking_changed = False
                     wait_set = _rclpy.WaitSet(len(taking), 1, 0, 0, 0, 0, context.handle)
                     by_pointer = {t.sub.pointer: t for t in taking}
