@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 from conftest import wait_for
-from learn_graph import DRIVER, LEARNER, LIGHT, TENSION, TRAJ
+from learn_graph import DRIVER, LEARNER, LIGHT, TENSION, TRAJ, wait_ready
 from rosnode import TestNode
 from sensor_msgs.msg import JointState
 
@@ -145,8 +145,7 @@ def test_bad_requests_are_refused_with_reasons_and_nothing_is_lost(procs, tmp_pa
 
 def test_resume_continues_from_the_checkpoint(procs, tmp_path):
     learner = _start_graph(procs, tmp_path, seed=5, learner_args=LIGHT)
-    # The babbling run can end before the latched task reaches the learner; the refine needs it.
-    wait_for(lambda: "task 'trot'" in procs.output(learner), 60, "the learner to get the task")
+    wait_ready(procs, learner, timeout_s=60)  # the babbling run can end before the latched task reaches the learner
     with TestNode("learn_probe") as tn:
         assert tn.call(Babble, "/g2p/babble", Babble.Request(duration=6.0, seed=5), timeout_s=300).success
         r = tn.call(Refine, "/g2p/refine", Refine.Request(trials=1, trial_duration=3.0), timeout_s=300)
