@@ -22,10 +22,13 @@ pytestmark = pytest.mark.ros
 def _graph_starting_paused(procs, tmp_path, ck: str, learner_args=()):
     """A fresh graph whose driver waits, paused, for the test: the first tick after it is resumed
     is the job's first, so that two graphs of one seed run the same ticks (between two calls the
-    graph ticks idle for as long as the caller takes, which picks other sensor-noise draws)."""
+    graph ticks idle for as long as the caller takes, which picks other sensor-noise draws).
+    A loaded machine may keep a command from the driver for longer than its default lockstep
+    timeout (0.5 s), and a tick that went on without its command is not the same tick: the
+    driver waits up to 30 s here."""
     procs.stop_all()
-    learner = start_graph(procs, tmp_path, seed=11, driver_args=("-p", "start_paused:=true"), ck=ck,
-                          learner_args=learner_args)
+    learner = start_graph(procs, tmp_path, seed=11, ck=ck, learner_args=learner_args,
+                          driver_args=("-p", "start_paused:=true", "-p", "lockstep_timeout:=30.0"))
     wait_ready(procs, learner)
     return learner
 

@@ -90,7 +90,7 @@ def test_ctrl_c_cancels_the_goal_and_the_server_keeps_what_was_done(procs, tmp_p
         wait_for(lambda: "robot_s_done: 1." in log.read_text() or proc.poll() is not None, TIMEOUT_S,
                  "babbling feedback past 1 s")
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(TIMEOUT_S) == 0
+        assert proc.wait(TIMEOUT_S) == 0, log.read_text()[-2000:]
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -241,10 +241,18 @@ def test_markers_of_a_lockstep_run_decode_in_rosbags_and_are_fk_of_the_angles(pr
     assert 1e9 / 30 - tick_ns / (len(stamps) - 1) <= period_ns < 1.1e9 / 30, \
         "30 Hz of robot time (a few lost on a loaded machine)"
     assert np.diff(stamps).min() >= 1e9 / 30 - 10_000_000, "never two within a sample period less a tick"
+    # The recorder records from the moment it has matched the driver: on a loaded machine the
+    # visualizer may draw the first ticks' states before the recorder hears them. Every marker
+    # from the first joint state recorded on has its joint state in the bag.
+    first = min(angles)
+    early = [s for s in stamps if s < first]
+    assert len(early) <= 5 and early == stamps[:len(early)], (early, first)
     worst = 0.0
     for m in markers:
         assert {mk.header.frame_id for mk in m.markers} == {"quad"}
         stamp = stamp_to_ns(m.markers[0].header.stamp)
+        if stamp < first:
+            continue
         feet = next(points_of(mk) for mk in m.markers if mk.ns == NS_FEET)
         worst = max(worst, np.abs(feet - foot_positions(angles[stamp])).max())
     assert worst <= 1e-9, worst

@@ -41,6 +41,7 @@ CANCEL_TIMEOUT_S = 10.0
 STATUS_NAMES = {0: "UNKNOWN", 1: "ACCEPTED", 2: "EXECUTING", 3: "CANCELING", 4: "SUCCEEDED", 5: "CANCELED",
                 6: "ABORTED"}
 STATUS_SUCCEEDED = 4
+STATUS_CANCEL_TAKEN = (3, 5)  # CANCELING, CANCELED
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -214,11 +215,21 @@ def _send_goal(args: argparse.Namespace) -> int:
 
 
 def _cancel(cli: CliNode, goal_handle: Any) -> None:
-    """Cancel a goal still under way (after Ctrl-C or SIGTERM), as ros2cli does on its way out."""
+    """Cancel a goal still under way (after Ctrl-C or SIGTERM), as ros2cli does on its way out.
+
+    The server's answer to the cancel request can be lost when the server has not yet matched
+    this client's reply reader (a client that cancels soon after it appeared, on a loaded
+    machine); the goal's status, which the server publishes to all, then says whether the
+    cancel was taken (CANCELING or CANCELED).
+    """
     print_line("Canceling goal...")
     future = goal_handle.cancel_goal_async()
-    cli.spin_until(future.done, CANCEL_TIMEOUT_S)
-    response = future.result() if future.done() else None
-    if response is None or len(response.goals_canceling) == 0:
+    cli.spin_until(lambda: future.done() or goal_handle.status in STATUS_CANCEL_TAKEN, CANCEL_TIMEOUT_S)
+    if future.done():
+        response = future.result()
+        taken = response is not None and len(response.goals_canceling) > 0
+    else:
+        taken = goal_handle.status in STATUS_CANCEL_TAKEN
+    if not taken:
         raise CliError("Failed to cancel goal")
     print_line("Goal canceled.")
