@@ -8,6 +8,11 @@ the one stored in ``tests/golden/learner.json``:
 - the final weights of every network;
 - the babbling loss and each trial's per-joint RMSE.
 
+Three settings are run: ``default`` (the default preset), ``paper`` (the paper's G2P and nothing
+else) and ``all_from_trial_1`` (the default preset with the integral feedback, the task memory
+and the condition library's mid-trial look acting from the first trial, so that every addition
+that acts on a tick runs in the two short trials).
+
 The fingerprint changes when anything the learner computes changes, to the last bit. A change
 that is meant to change behaviour updates the stored file in its own commit, which says why:
 
@@ -32,13 +37,27 @@ TRIAL_S = 5.0
 SEED = 1
 
 
-def run_curriculum() -> dict:
-    """Run the short curriculum and return its fingerprint and the numbers behind it."""
-    from g2p_learner.pipeline import InProcessRig
+# The learner's settings of each case (beside seed); the stored fingerprints are per case.
+CASES = {
+    "default": {},
+    "paper": {"preset": "paper"},
+    "all_from_trial_1": {"ki_after": 0, "task_memory_after": 0, "contexts": True, "context_check_s": 2.0},
+}
+
+
+def learner_config(case: str):
     from g2p_learner.session import LearnerConfig
+
+    settings = dict(CASES[case])
+    return LearnerConfig.for_preset(settings.pop("preset", "default"), seed=SEED, **settings)
+
+
+def run_curriculum(case: str = "default") -> dict:
+    """Run the short curriculum under one case's settings; return its fingerprint and the numbers behind it."""
+    from g2p_learner.pipeline import InProcessRig
     from quad_sim_driver.plant import PlantConfig
 
-    rig = InProcessRig(LearnerConfig(seed=SEED), PlantConfig(seed=SEED), log=lambda _line: None)
+    rig = InProcessRig(learner_config(case), PlantConfig(seed=SEED), log=lambda _line: None)
     digest = hashlib.sha256()
     real_tick = rig.tick
 
@@ -65,19 +84,20 @@ def run_curriculum() -> dict:
 
 
 @pytest.mark.golden  # always in scripts/test.sh --quick
-def test_short_curriculum_matches_golden():
-    stored = json.loads(GOLDEN.read_text())
-    got = run_curriculum()
+@pytest.mark.parametrize("case", list(CASES))
+def test_short_curriculum_matches_golden(case):
+    stored = json.loads(GOLDEN.read_text())[case]
+    got = run_curriculum(case)
     assert got["ticks"] == stored["ticks"], "the curriculum ran a different number of ticks"
     assert got == stored, (
-        "the learning loop's behaviour changed; if that is intended, run "
+        f"the learning loop's behaviour changed ({case}); if that is intended, run "
         "`python tests/test_golden_learner.py --update` and commit the new file on its own, saying why.\n"
         f"stored: {json.dumps(stored)}\nnow:    {json.dumps(got)}")
 
 
 if __name__ == "__main__":
-    result = run_curriculum()
-    print(json.dumps(result, indent=1))
+    results = {case: run_curriculum(case) for case in CASES}
+    print(json.dumps(results, indent=1))
     if "--update" in sys.argv[1:]:
-        GOLDEN.write_text(json.dumps(result, indent=1) + "\n")
+        GOLDEN.write_text(json.dumps(results, indent=1) + "\n")
         print(f"written {GOLDEN}")
