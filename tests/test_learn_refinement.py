@@ -2,13 +2,13 @@
 import numpy as np
 import pytest
 
+from g2p_learner.components.answer_shaping import nearest_nonnegative
 from g2p_learner.inverse_map import InverseMaps, MapConfig
 from g2p_learner.refinement import (
     FeedbackConfig,
     TrialController,
     TrialLog,
     map_inputs,
-    nearest_nonnegative,
     rmse_last_half,
 )
 

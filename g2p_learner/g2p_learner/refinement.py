@@ -26,33 +26,18 @@ but not scored.
 """
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import numpy as np
 
 from g2p_common.arrays import clip
 from g2p_common.kinematics import CausalDifferentiator
-from g2p_common.names import LEGS, N_JOINTS, N_TENDONS, leg_joint_indices, leg_tendon_indices
-from g2p_learner.dataset import N_INPUTS, N_LEGS, Segment
+from g2p_common.names import N_JOINTS, N_TENDONS
+from g2p_learner.components import tick_components
+from g2p_learner.components.answer_shaping import COCONTRACT_RIDGE
+from g2p_learner.dataset import N_LEGS, Segment
 from g2p_learner.inverse_map import InverseMaps
-
-_JOINT_IDX = np.array([leg_joint_indices(leg) for leg in LEGS])  # (4, 2)
-_TENDON_IDX = np.array([leg_tendon_indices(leg) for leg in LEGS])  # (4, 3)
-_LEG_OF_JOINT = np.empty(N_JOINTS, dtype=np.int64)
-_LEG_OF_JOINT[_JOINT_IDX.ravel()] = np.repeat(np.arange(len(LEGS)), _JOINT_IDX.shape[1])
-# nearest_nonnegative's ridge unless told otherwise: FeedbackConfig.cocontract_ridge's default.
-COCONTRACT_RIDGE = 1e-4
-
-
-def _smoothstep(s):
-    """10 s^3 - 15 s^4 + 6 s^5: 0 -> 1 on [0, 1] with zero slope and curvature at both ends."""
-    return s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
-
-
-def _smoothstep_rates(s, T: float):
-    """d/dt and d2/dt2 of :func:`_smoothstep` at s = t / T."""
-    return 30.0 * s * s * (1.0 - s) ** 2 / T, 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / (T * T)
+from g2p_learner.tick import HOOKS, JOINT_IDX, TENDON_IDX, Tick, TickComponent, overrides, smoothstep, smoothstep_rates
 
 
 @dataclass(frozen=True)
@@ -154,13 +139,13 @@ class FeedbackConfig:
 
 def map_inputs(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
     """Per-leg map inputs (4, 6) from 8-joint kinematics: [q_hip, q_knee, q'_hip, q'_knee, q''_hip, q''_knee]."""
-    return np.concatenate([q[_JOINT_IDX], qd[_JOINT_IDX], qdd[_JOINT_IDX]], axis=1)
+    return np.concatenate([q[JOINT_IDX], qd[JOINT_IDX], qdd[JOINT_IDX]], axis=1)
 
 
 def activations_from_legs(per_leg: np.ndarray) -> np.ndarray:
     """12 activations in the tendon order of docs/interfaces.md from per-leg outputs (4, 3)."""
     out = np.empty(N_TENDONS)
-    out[_TENDON_IDX] = per_leg
+    out[TENDON_IDX] = per_leg
     return out
 
 
@@ -197,14 +182,20 @@ def rmse_last_half(t_s: np.ndarray, q_desired: np.ndarray, q_measured: np.ndarra
 
 
 class TrialController:
-    """Maps plus feedback, one call per control tick.
+    """Maps plus feedback, one call per control tick: the paper's controller, and the additions
+    that are on (:func:`g2p_learner.components.tick_components`) at their hooks
+    (:mod:`g2p_learner.tick`).
 
     Args:
         maps: the inverse maps (read at every tick; retraining between trials updates them).
         sample: function t_s -> (q, q', q'') (8 each) of the task, t_s from the trial's start.
         feedback: feedback settings.
-        dt_s: control period (s), for the integral and the velocity estimate.
+        dt_s: control period (s), for the velocity estimate and the components.
         lead_s: how far ahead the desired kinematics are fed to the maps (the pairing lag).
+        duration_s: the trial's duration (s); after it the reference blends to the centre pose.
+        period_s: the task's period (s), whose cycle's mean is that centre pose (None: no closing blend).
+        joint_ends, babble: the joints' babbling range and a babbling schedule, for the stuck-leg recovery.
+        feedforward: the task memory's feedforward for this trial (None: off).
     """
 
     def __init__(self, maps: InverseMaps, sample, feedback: FeedbackConfig, dt_s: float, lead_s: float,
@@ -217,7 +208,6 @@ class TrialController:
         self.dt_s = float(dt_s)
         self.lead_s = float(lead_s)
         self._diff = CausalDifferentiator(N_JOINTS, self.dt_s, min(feedback.velocity_cutoff_hz, 0.45 / self.dt_s))
-        self._integral = np.zeros(N_JOINTS)
         self._offset: np.ndarray | None = None
         self.duration_s = float(duration_s)
         if period_s is not None and period_s > 0:
@@ -226,33 +216,80 @@ class TrialController:
         else:
             self.centre = None
         self._gain = np.ones(N_JOINTS)
-        self._gain[_JOINT_IDX[:, 1]] = feedback.knee_gain
-        # Recovery of legs stuck against a stop: needs where the joints went while babbling (their
-        # inner part is where a recovery ends) and a babbling schedule to recover with.
-        self._can_recover = feedback.enabled and feedback.recover and joint_ends is not None and babble is not None
-        if self._can_recover:
-            ends = np.asarray(joint_ends, dtype=np.float64).reshape(N_JOINTS, 2)
-            span = ends[:, 1] - ends[:, 0]
-            self._inner_lo, self._inner_hi = ends[:, 0] + 0.15 * span, ends[:, 1] - 0.15 * span
-        self._babble = babble
+        self._gain[JOINT_IDX[:, 1]] = feedback.knee_gain
         self._blend_t0 = np.zeros(N_JOINTS)
         self._blend_end_s: float | None = None  # max(_blend_t0) + start_blend_s, None = to be computed
-        self._stuck_s = np.zeros(N_LEGS)
-        self._recover_t0 = np.full(N_LEGS, np.nan)
-        self.recoveries = 0
-        self.recovery_s = 0.0  # robot time legs spent babbling in recoveries, summed over legs
-        self.leg_recoveries = np.zeros(N_LEGS, dtype=np.int64)  # recoveries per leg
-        self.lifted = 0  # leg-ticks whose negative tensions cocontract replaced (nearest_nonnegative)
-        self.held = 0  # leg-ticks whose answer monotone_steps held short of the whole demand
-        if feedback.monotone_steps > 1:
-            self._path = np.linspace(0.0, 1.0, feedback.monotone_steps + 1)[None, :, None]
-        # Task memory (g2p_learner.task_memory): a feedforward on the acceleration input by phase,
-        # and the trace of the feedback term it learns from.
-        self.feedforward = feedforward if feedback.enabled else None
-        self.trace_t: list[float] = []
-        self.trace_fb: list[np.ndarray] = []
-        self.trace_ok: list[np.ndarray] = []
+        self._joint_ends, self._recovery_babble = joint_ends, babble
+        self._wire(tick_components(feedback, self.dt_s, joint_ends, babble, feedforward))
 
+    # ------------------------------------------------------------------ components
+    def _wire(self, components: list[TickComponent]) -> None:
+        self.components = components
+        self._by_name = {c.name: c for c in components}
+        self._hooks = {hook: [getattr(c, hook) for c in components if overrides(c, hook)] for hook in HOOKS}
+
+    def component(self, name: str) -> TickComponent | None:
+        """The component called ``name`` if it is on in this trial (names: g2p_learner.components.ORDER)."""
+        return self._by_name.get(name)
+
+    def legs_recovering(self) -> np.ndarray:
+        """(4,) legs babbling in a stuck-leg recovery now (none without the recovery)."""
+        rec = self._by_name.get("recovery")
+        return rec.recovering if rec is not None else np.zeros(N_LEGS, dtype=bool)
+
+    @property
+    def feedforward(self):
+        """The task memory's feedforward in this trial (None: off)."""
+        mem = self._by_name.get("task_memory")
+        return mem.feedforward if mem is not None else None
+
+    @feedforward.setter
+    def feedforward(self, ff) -> None:
+        mem = self._by_name.get("task_memory")
+        if mem is not None and ff is not None:
+            mem.feedforward = ff
+            return
+        if mem is None and ff is None:
+            return
+        self._wire(tick_components(self.fb, self.dt_s, self._joint_ends, self._recovery_babble, ff))
+
+    def _count(self, name: str, attr: str, empty):
+        c = self._by_name.get(name)
+        return getattr(c, attr) if c is not None else empty
+
+    @property
+    def recoveries(self) -> int:
+        return self._count("recovery", "recoveries", 0)
+
+    @property
+    def recovery_s(self) -> float:
+        return self._count("recovery", "recovery_s", 0.0)
+
+    @property
+    def leg_recoveries(self) -> np.ndarray:
+        return self._count("recovery", "leg_recoveries", np.zeros(N_LEGS, dtype=np.int64))
+
+    @property
+    def held(self) -> int:
+        return self._count("monotone_hold", "held", 0)
+
+    @property
+    def lifted(self) -> int:
+        return self._count("cocontract", "lifted", 0)
+
+    @property
+    def trace_t(self) -> list[float]:
+        return self._count("task_memory", "trace_t", [])
+
+    @property
+    def trace_fb(self) -> list[np.ndarray]:
+        return self._count("task_memory", "trace_fb", [])
+
+    @property
+    def trace_ok(self) -> list[np.ndarray]:
+        return self._count("task_memory", "trace_ok", [])
+
+    # ------------------------------------------------------------------ the reference
     def reference(self, t_s: float, task: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The task's (q, q', q'') at ``t_s`` plus the fading start offset (and the closing blend).
@@ -264,8 +301,8 @@ class TrialController:
         if self.centre is None or Te <= 0 or t_s <= self.duration_s:
             return q, qd, qdd
         s = min((t_s - self.duration_s) / Te, 1.0)
-        beta = _smoothstep(s)
-        dbeta, ddbeta = _smoothstep_rates(s, Te)
+        beta = smoothstep(s)
+        dbeta, ddbeta = smoothstep_rates(s, Te)
         d = self.centre - q
         return (q + beta * d, (1.0 - beta) * qd + dbeta * d,
                 (1.0 - beta) * qdd - 2.0 * dbeta * qd + ddbeta * d)
@@ -284,10 +321,24 @@ class TrialController:
         # Each joint blends from its own start (0, or the end of a recovery of its leg).
         s = clip((t_s - self._blend_t0) / T, 0.0, 1.0)
         # b(s) = 1 - (10 s^3 - 15 s^4 + 6 s^5): 1 -> 0 with zero slope and curvature at both ends.
-        b = 1.0 - _smoothstep(s)
-        rise, curve = _smoothstep_rates(s, T)
+        b = 1.0 - smoothstep(s)
+        rise, curve = smoothstep_rates(s, T)
         return q + b * self._offset, qd - rise * self._offset, qdd - curve * self._offset
 
+    def blend_progress(self, t_s: float) -> np.ndarray:
+        """(8,) how far each joint has blended into the task at ``t_s`` (0 at its start, 1 once in)."""
+        T = self.fb.start_blend_s
+        return clip((t_s - self._blend_t0) / T, 0.0, 1.0) if T > 0 else np.ones(N_JOINTS)
+
+    def restart_leg(self, joints: np.ndarray, t_s: float, q_meas: np.ndarray, q_task: np.ndarray) -> None:
+        """Start the reference of ``joints`` again from where they are, blending into the task from ``t_s``."""
+        self._offset[joints] = q_meas[joints] - q_task[joints]
+        self._blend_t0[joints] = t_s
+        self._blend_end_s = None
+        for hook in self._hooks["leg_restarted"]:
+            hook(self, joints)
+
+    # ------------------------------------------------------------------ the tick
     def step(self, t_s: float, q_measured: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """One tick.
 
@@ -304,171 +355,25 @@ class TrialController:
             self._offset = np.asarray(q_measured, dtype=np.float64) - task_now[0]
         ref_now = self.reference(t_s, task_now)
         ahead = self.reference(t_s + self.lead_s) if self.lead_s > 0 else ref_now
-        q_in, v_in, a_in = ahead[0], ahead[1].copy(), ahead[2].copy()
         q_meas, v_meas, _ = self._diff.update(q_measured)
-        qd_now = ref_now
+        tick = Tick(t_s, task_now, ref_now, ahead, q_meas, v_meas, ahead[0], ahead[1].copy(), ahead[2].copy())
+        hooks = self._hooks
         if self.fb.enabled:
-            e = qd_now[0] - q_meas
-            ev = qd_now[1] - v_meas
-            lim = self.fb.integral_limit
-            self._integral = clip(self._integral + e * self.dt_s, -lim, lim)
-            if self.fb.measured_position:
-                # The measured pose, but never farther than measured_band from the reference: a leg
-                # far off its path (against a stop) is not asked about poses the maps never saw.
-                band = self.fb.measured_band
-                q_in = ahead[0] + clip(q_meas - ref_now[0], -band, band)
-            a_fb = self._gain * (self.fb.kv * ev + self.fb.kp * e + self.fb.ki * self._integral)
-            a_in += a_fb
-            if self.feedforward is not None:
-                # Faded in with each joint's start blend (and again after a recovery of its leg).
-                T = self.fb.start_blend_s
-                s = clip((t_s - self._blend_t0) / T, 0.0, 1.0) if T > 0 else np.ones(N_JOINTS)
-                a_in += _smoothstep(s) * self.feedforward.at(t_s)
-                if t_s < self.duration_s:
-                    free = np.isnan(self._recover_t0)[_LEG_OF_JOINT] & (np.abs(e) < self.fb.stuck_error)
-                    self.trace_t.append(t_s)
-                    self.trace_fb.append(a_fb)
-                    self.trace_ok.append((s >= 1.0) & free)
-        x = map_inputs(q_in, v_in, a_in)
-        assert x.shape == (N_LEGS, N_INPUTS)
-        per_leg = self.maps.predict(x)
-        if self.fb.enabled and self.fb.monotone_steps > 1:
-            x = self._hold_growing(x, a_fb, per_leg)
-        if self.fb.cocontract and (per_leg <= 0.0).any():
-            self._cocontract(x, per_leg)
-        if self._can_recover:
-            self._recover(t_s, q_meas, qd_now[0] - q_meas, per_leg, task_now[0])
-        return activations_from_legs(per_leg), task_now
-
-    def _hold_growing(self, x: np.ndarray, a_fb: np.ndarray, per_leg: np.ndarray) -> np.ndarray:
-        """Hold each leg's answer where it stops growing along its feedback demand (in place on ``per_leg``).
-
-        See ``FeedbackConfig.monotone_steps``. ``x`` are the maps' inputs with the demand ``a_fb``
-        (8 joint accelerations) included; the path runs from ``x`` without it to ``x``. Returns
-        the inputs each leg's answer was taken at.
-        """
-        demand = a_fb[_JOINT_IDX]  # (4, 2)
-        big = np.abs(demand).max(axis=1) > self.fb.monotone_above
-        if not big.any():
-            return x
-        d = np.zeros_like(x)
-        d[:, 4:] = demand
-        path = (x - d)[:, None, :] + self._path * d[:, None, :]  # (4, steps + 1, 6)
-        u = self.maps.predict_batch(path, clip=False, clip_inputs=True)
-        first = u[:, 1] - u[:, 0]
-        along = np.einsum("lko,lo->lk", u - u[:, :1], first)
-        last = along.shape[1] - 1
-        best = last - np.argmax(along[:, ::-1], axis=1)  # the farthest point of the largest value
-        held = np.nonzero(big & (best < last))[0]
-        if not held.size:
-            return x
-        x = x.copy()
-        for leg in held:
-            per_leg[leg] = clip(u[leg, best[leg]], 0.0, 1.0)
-            x[leg] = path[leg, best[leg]]
-            self.held += 1
-        return x
-
-    def _cocontract(self, x: np.ndarray, per_leg: np.ndarray) -> None:
-        """Replace answers that ask for a negative tension by the maps' nearest non-negative one (in place).
-
-        See ``FeedbackConfig.cocontract``. ``x`` are the inputs each leg's answer was taken at.
-        """
-        raw, slopes = self.maps.predict_slopes(x)
-        for leg in np.nonzero((raw < 0.0).any(axis=1))[0]:
-            per_leg[leg] = clip(nearest_nonnegative(raw[leg], slopes[leg][:, 4:6], self.fb.cocontract_ridge), 0.0, 1.0)
-            self.lifted += 1
-
-    def _recover(self, t_s: float, q_meas: np.ndarray, e: np.ndarray, per_leg: np.ndarray,
-                 q_task: np.ndarray) -> None:
-        """Detect stuck legs, babble them free, and restart their reference blend (in place on ``per_leg``)."""
-        fb = self.fb
-        far = np.any(np.abs(e[_JOINT_IDX]) > fb.stuck_error, axis=1)  # (4,)
-        self._stuck_s = np.where(far, self._stuck_s + self.dt_s, 0.0)
-        if np.isnan(self._recover_t0).all() and self._stuck_s.max() < fb.stuck_time_s:
-            return  # no leg recovering and none stuck long enough to start: the loop below would do nothing
-        babble = None
-        for leg in range(N_LEGS):
-            joints = _JOINT_IDX[leg]
-            if np.isnan(self._recover_t0[leg]):
-                if self._stuck_s[leg] < fb.stuck_time_s:
-                    continue
-                self._recover_t0[leg] = t_s
-                self.recoveries += 1
-                self.leg_recoveries[leg] += 1
-            inner = np.all((q_meas[joints] > self._inner_lo[joints]) & (q_meas[joints] < self._inner_hi[joints]))
-            elapsed = t_s - self._recover_t0[leg]
-            if (inner and elapsed >= 0.2) or elapsed >= fb.recover_max_s:
-                # Free again (or given up for now): follow the task from here.
-                self._recover_t0[leg] = np.nan
-                self._stuck_s[leg] = 0.0
-                self._offset[joints] = q_meas[joints] - q_task[joints]
-                self._blend_t0[joints] = t_s
-                self._blend_end_s = None
-                self._integral[joints] = 0.0
-                continue
-            self.recovery_s += self.dt_s
-            if babble is None:
-                babble = self._babble.activation(max(t_s, 0.0))
-            per_leg[leg] = babble[_TENDON_IDX[leg]]
-
-
-# The sets of tensions left free when the others are held at zero (at least one held).
-_FREE_SETS = [free for n in (0, 1, 2) for free in itertools.combinations(range(3), n)]
-
-
-def nearest_nonnegative(answer: np.ndarray, slopes: np.ndarray, ridge: float = COCONTRACT_RIDGE) -> np.ndarray:
-    """The non-negative tensions closest to ``answer`` in the joint accelerations they give.
-
-    Args:
-        answer: (3,) one leg's tensions; returned as they are if none is below zero.
-        slopes: (3, 2) d tension / d acceleration of the leg's maps at the point asked; their
-            pseudo-inverse F is the maps' view of how tensions move the two joints.
-        ridge: weight of the change in tensions themselves, relative to F's size (||F||^2), so
-            that among equally good answers the one nearest ``answer`` is taken.
-
-    Returns:
-        (3,) tensions >= 0 minimising d' H d with d = a - answer and H = F'F + ridge ||F||^2 I.
-        With three unknowns the optimum is found by trying each set of tensions held at zero
-        and solving for the others in closed form; a set whose free tensions come out negative
-        is not feasible. Plain floats: this runs on the control tick.
-    """
-    if (answer >= 0.0).all():
-        return answer.copy()
-    (s00, s01), (s10, s11), (s20, s21) = slopes.tolist()
-    g00 = s00 * s00 + s10 * s10 + s20 * s20
-    g01 = s00 * s01 + s10 * s11 + s20 * s21
-    g11 = s01 * s01 + s11 * s11 + s21 * s21
-    det = g00 * g11 - g01 * g01
-    if not det > 1e-12 * g00 * g11:  # the slopes in line, zero or NaN: no view of the accelerations
-        return np.maximum(answer, 0.0)
-    # F = (S'S)^-1 S', row by row, and H = F'F.
-    f0 = [(g11 * u - g01 * v) / det for u, v in ((s00, s01), (s10, s11), (s20, s21))]
-    f1 = [(g00 * v - g01 * u) / det for u, v in ((s00, s01), (s10, s11), (s20, s21))]
-    h = [[f0[i] * f0[j] + f1[i] * f1[j] for j in range(3)] for i in range(3)]
-    w = ridge * (h[0][0] + h[1][1] + h[2][2])
-    for i in range(3):
-        h[i][i] += w
-    r = answer.tolist()
-    best, best_cost = [0.0, 0.0, 0.0], None
-    for free in _FREE_SETS:
-        d = [-v for v in r]  # held at zero: the change is minus the answer
-        if len(free) == 1:
-            (i,) = free
-            d[i] = -sum(h[i][j] * d[j] for j in range(3) if j != i) / h[i][i]
-        elif len(free) == 2:
-            i, k = free
-            (j,) = [m for m in range(3) if m not in free]
-            bi, bk = -h[i][j] * d[j], -h[k][j] * d[j]
-            dd = h[i][i] * h[k][k] - h[i][k] * h[k][i]
-            d[i] = (h[k][k] * bi - h[i][k] * bk) / dd
-            d[k] = (h[i][i] * bk - h[k][i] * bi) / dd
-        if any(r[m] + d[m] < 0.0 for m in free):
-            continue
-        cost = sum(d[i] * h[i][j] * d[j] for i in range(3) for j in range(3))
-        if best_cost is None or cost < best_cost:
-            best, best_cost = [r[m] + d[m] if m in free else 0.0 for m in range(3)], cost
-    return np.array(best)
+            # Position-error feedback through the maps: the demand goes into the acceleration input.
+            tick.e = ref_now[0] - q_meas
+            tick.ev = ref_now[1] - v_meas
+            tick.demand = self.fb.kv * tick.ev + self.fb.kp * tick.e
+            for hook in hooks["demand"]:
+                hook(self, tick)
+            tick.a_fb = self._gain * tick.demand
+            tick.a_in += tick.a_fb
+        for hook in hooks["inputs"]:
+            hook(self, tick)
+        tick.x = map_inputs(tick.q_in, tick.v_in, tick.a_in)
+        tick.per_leg = self.maps.predict(tick.x)
+        for hook in hooks["answer"]:
+            hook(self, tick)
+        return activations_from_legs(tick.per_leg), task_now
 
 
 class TrialLog:

@@ -32,8 +32,9 @@ from g2p_learner.delay import DelayEstimate, delayed_gains, estimate_delay
 from g2p_learner.inverse_map import InverseMaps, MapConfig
 from g2p_learner.param_names import param_name
 from g2p_learner.presets import PRESET_NAMES, preset_settings
-from g2p_learner.refinement import _LEG_OF_JOINT, FeedbackConfig, TrialController, TrialLog
+from g2p_learner.refinement import FeedbackConfig, TrialController, TrialLog
 from g2p_learner.task_memory import Feedforward, MemoryConfig, load_memory, save_memory
+from g2p_learner.tick import LEG_OF_JOINT
 
 IDLE, BABBLE, REFINE = 0, 1, 2  # the Activation message's mode constants
 MAX_PHASE_S = 3600.0
@@ -794,7 +795,7 @@ class LearnerSession:
             return
         ff = ctl.feedforward if now == context else copy.deepcopy(ctl.feedforward)
         ok = np.array(ctl.trace_ok)
-        ok &= (ctl.leg_recoveries == 0)[_LEG_OF_JOINT][None, :]  # a leg that got stuck teaches nothing
+        ok &= (ctl.leg_recoveries == 0)[LEG_OF_JOINT][None, :]  # a leg that got stuck teaches nothing
         used = ff.update(np.array(ctl.trace_t), np.array(ctl.trace_fb), ok, self.config.memory_config(), self.dt_s)
         self.memory[now] = ff
         self.log(f"trial {self.trials_done}: task memory learned from {used} ticks ({ff.updates} trial(s) so far; "

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from g2p_common.names import N_JOINTS
+from g2p_learner.tick import LEG_OF_JOINT, Tick, TickComponent, smoothstep
 
 
 @dataclass(frozen=True)
@@ -145,6 +146,35 @@ class Feedforward:
         ff.values = values
         ff.updates = int(state["updates"])
         return ff
+
+
+class TaskMemoryInput(TickComponent):
+    """The task memory on a trial's ticks: its feedforward into the maps' acceleration input, and
+    the trace of the feedback demand it learns from after the trial (:meth:`Feedforward.update`).
+
+    The feedforward fades in with each joint's start blend (and again after a recovery of its
+    leg). A tick is traced as usable while its leg is not recovering, has blended in, and is
+    within ``stuck_error`` of its reference.
+    """
+
+    name = "task_memory"
+
+    def __init__(self, feedforward: Feedforward, stuck_error: float) -> None:
+        self.feedforward = feedforward
+        self.stuck_error = float(stuck_error)
+        self.trace_t: list[float] = []
+        self.trace_fb: list[np.ndarray] = []
+        self.trace_ok: list[np.ndarray] = []
+
+    def inputs(self, ctl, tick: Tick) -> None:
+        t_s = tick.t_s
+        s = ctl.blend_progress(t_s)
+        tick.a_in += smoothstep(s) * self.feedforward.at(t_s)
+        if t_s < ctl.duration_s:
+            free = ~ctl.legs_recovering()[LEG_OF_JOINT] & (np.abs(tick.e) < self.stuck_error)
+            self.trace_t.append(t_s)
+            self.trace_fb.append(tick.a_fb)
+            self.trace_ok.append((s >= 1.0) & free)
 
 
 def save_memory(path, memory: dict[int, Feedforward]) -> None:
