@@ -3,6 +3,7 @@ and every entry point (the config layer, the node's parameters, the pipeline, th
 import dataclasses
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -28,6 +29,12 @@ def test_default_preset_is_the_field_defaults_and_each_component_is_on_there():
             assert on == dict(c.off), c.name
         assert set(c.on) == set(c.off), c.name
         assert dict(c.on) != dict(c.off), c.name
+
+
+def test_each_component_names_the_module_that_holds_its_code():
+    package = Path(presets.__file__).parent
+    for c in presets.COMPONENTS:
+        assert c.where and (package / c.where).is_file(), (c.name, c.where)
 
 
 def test_paper_preset_leaves_every_component_out():

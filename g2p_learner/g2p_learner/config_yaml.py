@@ -83,12 +83,12 @@ def component_table() -> str:
     """Markdown table of the components (g2p_learner.presets): what each does, its settings, what it measured."""
     from g2p_learner.presets import COMPONENTS, default_in_preset
 
-    lines = ["| component | what it does | on in default | settings (default / paper) | measured |",
-             "|---|---|---|---|---|"]
+    lines = ["| component | what it does | code | on in default | settings (default / paper) | measured |",
+             "|---|---|---|---|---|---|"]
     for c in COMPONENTS:
         settings = ", ".join(f"`{PARAM_NAMES.get(k, k)}` {_value(c.on[k])} / {_value(c.off[k])}" for k in c.on)
-        lines.append(f"| {c.name} | {_cell(c.summary)} | {'yes' if default_in_preset(c.name) else 'no'} | "
-                     f"{_cell(settings)} | {_cell(c.measured)} |")
+        on = "yes" if default_in_preset(c.name) else "no"
+        lines.append(f"| {c.name} | {_cell(c.summary)} | `{c.where}` | {on} | {_cell(settings)} | {_cell(c.measured)} |")
     return "\n".join(lines)
 
 
