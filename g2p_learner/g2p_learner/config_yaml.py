@@ -88,7 +88,8 @@ def component_table() -> str:
     for c in COMPONENTS:
         settings = ", ".join(f"`{PARAM_NAMES.get(k, k)}` {_value(c.on[k])} / {_value(c.off[k])}" for k in c.on)
         on = "yes" if default_in_preset(c.name) else "no"
-        lines.append(f"| {c.name} | {_cell(c.summary)} | `{c.where}` | {on} | {_cell(settings)} | {_cell(c.measured)} |")
+        cells = (c.name, _cell(c.summary), f"`{c.where}`", on, _cell(settings), _cell(c.measured))
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
