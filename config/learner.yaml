@@ -44,7 +44,6 @@ learner:
     #   batch_size: 512  # mini-batch size
     #   weight_decay: 0.0  # Adam weight decay
     #   clip_inputs: true  # clip map inputs to their babbling range
-    #   clip_margin: 0.0  # widen the clipping range by this fraction of its span
     #   clip_quantile: 0.01  # the clipping range spans these quantiles of the babbling inputs (0 = min..max)
     # training:  # how the maps are trained after babbling and after each trial
     #   learning_rate_refine: 0.001  # Adam step size of the retrainings after later trials (0 = learning_rate) (run time)
@@ -61,7 +60,6 @@ learner:
     # feedback:  # position-error feedback through the maps in trials
     #   enabled: true  # position-error feedback in trials (run time)
     #   measured_position: true  # feedback: measured angles as the maps' position input (computed-torque style) (run time)
-    #   measured_band: 1000.0  # with measured_position, keep the position input this close to the reference (rad) (run time)
     #   kp: 400.0  # position error -> acceleration (1/s^2) (run time)
     #   kv: 40.0  # velocity error -> acceleration (1/s) (run time)
     #   ki: 500.0  # integral of position error -> acceleration (1/s^3) (run time)
@@ -70,7 +68,6 @@ learner:
     #   velocity_cutoff_hz: 20.0  # low-pass of the measured velocity (Hz) (run time)
     #   start_blend: 2.0  # blend from the starting pose into the task (s) (run time)
     #   end_blend: 2.0  # after a trial, blend to the task's centre pose over this long (s); held there between trials (run time)
-    #   knee_gain: 1.0  # factor on kp, kv, ki at the knees (run time)
     # recovery:  # stuck-leg recovery in trials
     #   enabled: true  # with feedback: a leg stuck far from its reference babbles free, then blends back into the task (run time)
     #   stuck_error: 0.3  # error that counts as stuck (rad) (run time)

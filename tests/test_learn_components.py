@@ -84,7 +84,7 @@ def test_without_feedback_only_the_answer_shaping_of_negative_tensions_is_left()
 
 def test_each_component_overrides_only_its_hooks():
     hooks = {c: {h for h in HOOKS if overrides(c, h)} for c in (
-        IntegralFeedback(1.0, 1.0, 0.01), MeasuredPosition(1.0), TaskMemoryInput(_feedforward(), 0.3),
+        IntegralFeedback(1.0, 1.0, 0.01), MeasuredPosition(), TaskMemoryInput(_feedforward(), 0.3),
         MonotoneHold(8, 30.0), Cocontract(1e-4), StuckLegRecovery(ENDS, _Babble(), 0.3, 0.5, 2.0, 0.01))}
     assert [sorted(h) for h in hooks.values()] == [
         ["demand", "leg_restarted"], ["inputs"], ["inputs"], ["answer"], ["answer"], ["answer"]]
@@ -129,15 +129,15 @@ def test_integral_feedback_adds_the_bounded_integral_and_restarts_with_the_leg()
     np.testing.assert_allclose(integral.integral[2:], 0.02)
 
 
-def test_measured_position_takes_the_measured_pose_within_its_band():
-    fb = FeedbackConfig(kp=0.0, kv=0.0, start_blend_s=0.0, measured_position=True, measured_band=0.03,
-                        monotone_steps=0, cocontract=False, recover=False)
+def test_measured_position_takes_the_measured_pose():
+    fb = FeedbackConfig(kp=0.0, kv=0.0, start_blend_s=0.0, measured_position=True, monotone_steps=0,
+                        cocontract=False, recover=False)
     probe = _Probe()
     ctl = TrialController(probe, _level, fb, dt_s=0.01, lead_s=0.0)
     ctl.step(0.0, np.full(8, 0.11))
     np.testing.assert_allclose(probe.seen[-1][:, 0], 0.11)
-    ctl.step(0.01, np.full(8, 0.5))  # 0.4 rad off: the input stays within the band
-    np.testing.assert_allclose(probe.seen[-1][:, 0], 0.1 + 0.03)
+    ctl.step(0.01, np.full(8, 0.5))
+    np.testing.assert_allclose(probe.seen[-1][:, 0], 0.5)
 
 
 def test_the_task_memory_feeds_forward_and_traces_the_demand():

@@ -17,7 +17,7 @@ from __future__ import annotations
 import os
 import pickle
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -56,8 +56,6 @@ class MapConfig:
         clip_inputs: at run time, clip each input to the range it had in the babbling data
             (a network extrapolates badly; a large feedback term would otherwise leave the
             region the map was trained on).
-        clip_margin: the clipping range is the babbling range widened on each side by this
-            fraction of its span.
         clip_quantile: the babbling range runs from this quantile to 1 - this quantile of the
             babbling inputs (0 = from the smallest to the largest), so that the maps are not
             asked where their data thin out.
@@ -75,7 +73,6 @@ class MapConfig:
     weight_decay: float = 0.0
     threads: int = 1
     clip_inputs: bool = True
-    clip_margin: float = 0.0
     clip_quantile: float = 0.0
 
     def validate(self) -> None:
@@ -97,8 +94,6 @@ class MapConfig:
                              f"{self.epochs_babble}, {self.epochs_refine}")
         if not 0 <= self.clip_quantile < 0.5:
             raise ValueError(f"clip_quantile must be in [0, 0.5), got {self.clip_quantile}")
-        if not 0 <= self.clip_margin <= 10:
-            raise ValueError(f"clip_margin must be in [0, 10], got {self.clip_margin}")
         if self.max_steps_refine < 0 or self.weight_decay < 0 or self.threads < 1:
             raise ValueError("max_steps_refine and weight_decay must be >= 0 and threads >= 1")
 
@@ -422,9 +417,8 @@ class InverseMaps:
             self._np = {k: v.detach().numpy().astype(np.float64) for k, v in self.params.items()}
         self._np["inv_std"] = 1.0 / self.x_std
         self._np["mean"] = self.x_mean.copy()
-        span = np.where(np.isfinite(self.x_hi - self.x_lo), self.x_hi - self.x_lo, 0.0)
-        self._np["lo"] = self.x_lo - self.config.clip_margin * span
-        self._np["hi"] = self.x_hi + self.config.clip_margin * span
+        self._np["lo"] = self.x_lo.copy()
+        self._np["hi"] = self.x_hi.copy()
 
     def predict_batch(self, X: np.ndarray, clip: bool = True, clip_inputs: bool = False) -> np.ndarray:
         """Activations for many inputs: X (4, n, 6) -> (4, n, 3), clipped to 0..1 if ``clip``.
@@ -531,7 +525,9 @@ class InverseMaps:
     @classmethod
     def from_state(cls, state: dict) -> InverseMaps:
         """Rebuild maps from :meth:`state`'s output."""
-        maps = cls(MapConfig(**state["config"]), int(state["seed"]))
+        # Settings since removed (clip_margin, always 0 when it was there) are left out.
+        known = {f.name for f in fields(MapConfig)}
+        maps = cls(MapConfig(**{k: v for k, v in state["config"].items() if k in known}), int(state["seed"]))
         with torch.no_grad():
             for k, v in state["params"].items():
                 maps.params[k].copy_(v)

@@ -39,7 +39,6 @@ GROUPS: dict[str, dict[str, str]] = {
         "batch_size": "batch_size",
         "weight_decay": "weight_decay",
         "clip_inputs": "clip_inputs",
-        "clip_margin": "clip_margin",
         "clip_quantile": "clip_quantile",
     },
     "training": {
@@ -58,7 +57,6 @@ GROUPS: dict[str, dict[str, str]] = {
     "feedback": {
         "feedback": "enabled",
         "measured_position": "measured_position",
-        "measured_band": "measured_band",
         "kp": "kp",
         "kv": "kv",
         "ki": "ki",
@@ -67,7 +65,6 @@ GROUPS: dict[str, dict[str, str]] = {
         "velocity_cutoff_hz": "velocity_cutoff_hz",
         "start_blend": "start_blend",
         "end_blend": "end_blend",
-        "knee_gain": "knee_gain",
     },
     "recovery": {
         "recover": "enabled",

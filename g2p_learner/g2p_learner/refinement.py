@@ -49,8 +49,6 @@ class FeedbackConfig:
         measured_position: feed the measured angles (not the desired ones) as the maps'
             position input, as a computed-torque law evaluates the static torques at the
             actual pose; the feedback then acts through the acceleration input.
-        measured_band: with measured_position, the position input stays within this distance
-            of the reference (rad).
         kp: position error into the acceleration input (1/s^2).
         kv: velocity error into the acceleration input (1/s).
         ki: integral of the position error into the acceleration input (1/s^3).
@@ -59,8 +57,6 @@ class FeedbackConfig:
         start_blend_s: time over which the reference blends from the starting pose into the task (s).
         end_blend_s: time over which the reference blends from the task to its centre pose after
             the trial (s, 0 = none).
-        knee_gain: factor on kp, kv and ki at the knees (the distal joints carry less inertia, so the
-            same acceleration gains give them a softer hold).
         recover: with feedback, a leg whose joint stays farther than ``stuck_error`` from its
             reference for ``stuck_time_s`` (pressed on a hard stop, where the maps have no data and
             answer with what pushes it there) babbles until its joints are back in the inner part of
@@ -98,14 +94,12 @@ class FeedbackConfig:
 
     enabled: bool = True
     measured_position: bool = False
-    measured_band: float = 1000.0
     kp: float = 400.0
     kv: float = 40.0
     ki: float = 0.0
     integral_limit: float = 0.05
     velocity_cutoff_hz: float = 20.0
     start_blend_s: float = 2.0
-    knee_gain: float = 1.0
     end_blend_s: float = 2.0
     recover: bool = True
     stuck_error: float = 0.3
@@ -117,7 +111,7 @@ class FeedbackConfig:
     cocontract_ridge: float = COCONTRACT_RIDGE
 
     def validate(self) -> None:
-        for name in ("kp", "kv", "ki", "integral_limit", "knee_gain", "measured_band"):
+        for name in ("kp", "kv", "ki", "integral_limit"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"feedback {name} must be finite and >= 0, got {v}")
@@ -215,8 +209,6 @@ class TrialController:
             self.centre = np.asarray(sample(grid)[0]).mean(axis=0)
         else:
             self.centre = None
-        self._gain = np.ones(N_JOINTS)
-        self._gain[JOINT_IDX[:, 1]] = feedback.knee_gain
         self._blend_t0 = np.zeros(N_JOINTS)
         self._blend_end_s: float | None = None  # max(_blend_t0) + start_blend_s, None = to be computed
         self._joint_ends, self._recovery_babble = joint_ends, babble
@@ -362,10 +354,9 @@ class TrialController:
             # Position-error feedback through the maps: the demand goes into the acceleration input.
             tick.e = ref_now[0] - q_meas
             tick.ev = ref_now[1] - v_meas
-            tick.demand = self.fb.kv * tick.ev + self.fb.kp * tick.e
+            tick.a_fb = self.fb.kv * tick.ev + self.fb.kp * tick.e
             for hook in hooks["demand"]:
                 hook(self, tick)
-            tick.a_fb = self._gain * tick.demand
             tick.a_in += tick.a_fb
         for hook in hooks["inputs"]:
             hook(self, tick)

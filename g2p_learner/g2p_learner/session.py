@@ -193,8 +193,6 @@ class LearnerConfig:
     feedback: bool = field(default=True, metadata={"doc": "position-error feedback in trials", "dynamic": True})
     measured_position: bool = field(default=True, metadata={
         "doc": "feedback: measured angles as the maps' position input (computed-torque style)", "dynamic": True})
-    measured_band: float = field(default=1000.0, metadata={
-        "doc": "with measured_position, keep the position input this close to the reference (rad)", "dynamic": True})
     kp: float = field(default=400.0, metadata={"doc": "position error -> acceleration (1/s^2)", "dynamic": True})
     kv: float = field(default=40.0, metadata={"doc": "velocity error -> acceleration (1/s)", "dynamic": True})
     ki: float = field(default=500.0, metadata={"doc": "integral of position error -> acceleration (1/s^3)",
@@ -211,7 +209,6 @@ class LearnerConfig:
     end_blend: float = field(default=2.0, metadata={
         "doc": "after a trial, blend to the task's centre pose over this long (s); held there between trials",
         "dynamic": True})
-    knee_gain: float = field(default=1.0, metadata={"doc": "factor on kp, kv, ki at the knees", "dynamic": True})
     recover: bool = field(default=True, metadata={
         "doc": "with feedback: a leg stuck far from its reference babbles free, then blends back into the task",
         "dynamic": True})
@@ -232,7 +229,6 @@ class LearnerConfig:
         "doc": "cocontract: weight of the change in tensions against the change in accelerations (relative); "
                "larger stays nearer the maps' answer, very large is the clip", "dynamic": True})
     clip_inputs: bool = field(default=True, metadata={"doc": "clip map inputs to their babbling range"})
-    clip_margin: float = field(default=0.0, metadata={"doc": "widen the clipping range by this fraction of its span"})
     clip_quantile: float = field(default=0.01, metadata={
         "doc": "the clipping range spans these quantiles of the babbling inputs (0 = min..max)"})
     # persistence
@@ -272,13 +268,13 @@ class LearnerConfig:
                          batch_size=self.batch_size, epochs_babble=self.epochs_babble,
                          epochs_refine=self.epochs_refine, max_steps_refine=self.max_steps_refine,
                          weight_decay=self.weight_decay,
-                         threads=self.train_threads, clip_inputs=self.clip_inputs, clip_margin=self.clip_margin,
+                         threads=self.train_threads, clip_inputs=self.clip_inputs,
                          clip_quantile=self.clip_quantile)
 
     def feedback_config(self) -> FeedbackConfig:
-        return FeedbackConfig(self.feedback, self.measured_position, self.measured_band,
+        return FeedbackConfig(self.feedback, self.measured_position,
                               self.kp, self.kv, self.ki, self.integral_limit, self.velocity_cutoff_hz,
-                              self.start_blend, self.knee_gain, self.end_blend, self.recover, self.stuck_error,
+                              self.start_blend, self.end_blend, self.recover, self.stuck_error,
                               self.stuck_time, self.recover_max, self.monotone_steps, self.monotone_above,
                               self.cocontract, self.cocontract_ridge)
 

@@ -6,7 +6,7 @@ and the maps' answer. The additions to G2P that act on a tick are
 :class:`TickComponent` s; each is built only when it is on, and the controller calls it at
 the hooks it defines, in this order:
 
-1. ``demand(ctl, tick)``: add to the feedback demand ``tick.demand`` (before the knee gain);
+1. ``demand(ctl, tick)``: add to the feedback's acceleration demand ``tick.a_fb``;
 2. ``inputs(ctl, tick)``: change the maps' inputs ``tick.q_in``, ``tick.v_in``, ``tick.a_in``
    (the feedback demand is in ``tick.a_in`` already);
 3. ``answer(ctl, tick)``: change the answer ``tick.per_leg`` (4 legs x 3 tensions) or the
@@ -54,8 +54,8 @@ class Tick:
         ahead: the reference one pairing lag ahead (what the maps are asked about).
         q_meas, v_meas: the measured angles and their causal velocity estimate.
         e, ev: position and velocity error of the reference now (None without feedback).
-        demand: the feedback's acceleration demand before the knee gain (None without feedback).
-        a_fb: the demand after the knee gain, as added to the acceleration input (None without feedback).
+        a_fb: the feedback's acceleration demand, added to the acceleration input after the
+            ``demand`` hooks (None without feedback).
         q_in, v_in, a_in: the maps' inputs.
         x: (4, 6) the maps' inputs per leg, once the maps were asked.
         per_leg: (4, 3) the maps' answer per leg.
@@ -72,7 +72,6 @@ class Tick:
     a_in: np.ndarray
     e: np.ndarray | None = None
     ev: np.ndarray | None = None
-    demand: np.ndarray | None = None
     a_fb: np.ndarray | None = None
     x: np.ndarray | None = None
     per_leg: np.ndarray | None = None

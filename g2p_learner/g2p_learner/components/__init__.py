@@ -48,7 +48,7 @@ def tick_components(fb, dt_s: float, joint_ends=None, babble=None, feedforward=N
         if fb.ki > 0:
             out.append(IntegralFeedback(fb.ki, fb.integral_limit, dt_s))
         if fb.measured_position:
-            out.append(MeasuredPosition(fb.measured_band))
+            out.append(MeasuredPosition())
         if feedforward is not None:
             out.append(TaskMemoryInput(feedforward, fb.stuck_error))
         if fb.monotone_steps > 1:

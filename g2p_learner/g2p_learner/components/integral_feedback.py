@@ -1,6 +1,6 @@
 """Integral feedback: the integral of the position error into the maps' acceleration input.
 
-    demand += ki * integral(e),   |integral(e)| <= integral_limit (rad s, against wind-up)
+    a_fb += ki * integral(e),   |integral(e)| <= integral_limit (rad s, against wind-up)
 
 The paper's feedback is proportional and derivative; the integral takes out what a trial's
 maps get wrong on average along its path, which the proportional term leaves as a steady
@@ -37,7 +37,7 @@ class IntegralFeedback(TickComponent):
 
     def demand(self, ctl, tick: Tick) -> None:
         self.integral = clip(self.integral + tick.e * self.dt_s, -self.limit, self.limit)
-        tick.demand += self.ki * self.integral
+        tick.a_fb += self.ki * self.integral
 
     def leg_restarted(self, ctl, joints: np.ndarray) -> None:
         self.integral[joints] = 0.0
