@@ -181,3 +181,31 @@ def test_recovery_babbles_a_stuck_leg_free_and_restarts_its_reference():
     assert 0.3 < restart < 0.4 and ctl._blend_t0[2:].tolist() == [0.0] * 6
     np.testing.assert_allclose(ctl.reference(restart)[0][[0, 1]], 0.9)
     np.testing.assert_allclose(ctl.reference(restart + 0.5)[0][[0, 1]], 0.1)
+
+
+def test_the_integral_acts_from_the_trial_after_ki_after():
+    from g2p_learner.components.integral_feedback import from_trial
+
+    fb = FeedbackConfig(ki=500.0)
+    assert [from_trial(fb, k, 5).ki for k in (1, 5, 6, 15)] == [0.0, 0.0, 500.0, 500.0]
+    assert from_trial(fb, 1, 0) is fb
+    assert "integral_feedback" not in _names(from_trial(fb, 5, 5))
+
+
+def test_the_command_delay_slows_the_gains_only_when_there_is_one():
+    from g2p_learner.delay import CommandDelay
+
+    fb = FeedbackConfig(kp=400.0, kv=40.0, ki=500.0)
+    none = CommandDelay(-1)
+    assert none.ticks == 0 and none.feedback(fb, 2) is fb
+    two = CommandDelay(2)
+    slowed = two.feedback(fb, 2)
+    assert (slowed.kp, slowed.kv, slowed.ki) == pytest.approx((200.0, 20.0, 250.0))
+    fixed = CommandDelay(3)
+    fixed.babbled(np.zeros((10, 8)), np.zeros((10, 12)), np.arange(10) * 0.01, 3, log=print, gains=lambda: (0, 0))
+    assert fixed.ticks == 3 and fixed.estimate is None  # a fixed delay is not estimated
+    lines = []
+    short = CommandDelay(-1)
+    short.babbled(np.zeros((10, 8)), np.zeros((10, 12)), np.arange(10) * 0.01, -1, log=lines.append,
+                  gains=lambda: (0, 0))
+    assert short.ticks == 0 and lines and "not estimated" in lines[0]

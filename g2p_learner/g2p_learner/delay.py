@@ -26,7 +26,7 @@ cut kp from 400 to 114; 60 s runs read the default plant as 0 and a 23 ms delay 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -170,5 +170,44 @@ def delayed_gains(kp: float, kv: float, ki: float, lag_ticks: int, delay_ticks: 
     return kp * r, kv * r, ki * r
 
 
+class CommandDelay:
+    """The learner's command delay beyond the reference plant's, in whole control ticks, and the
+    feedback gains it gives: the ``delay_estimation`` component (settings group ``delay``).
+
+    ``delay.ticks`` >= 0 fixes it; -1 estimates it from each babbling run (:meth:`babbled`),
+    keeping the delay in use when the estimate is not reliable. A delay of 0 leaves the gains
+    as they are.
+    """
+
+    def __init__(self, ticks_setting: int) -> None:
+        self.ticks = max(int(ticks_setting), 0)
+        self.estimate: DelayEstimate | None = None
+
+    def babbled(self, position: np.ndarray, activation: np.ndarray, t_s: np.ndarray, ticks_setting: int,
+                log, gains) -> None:
+        """Take a babbling record's estimate (with ``ticks_setting`` -1); ``gains()`` -> (kp, kv) for the log."""
+        if ticks_setting >= 0:
+            return
+        try:
+            est = estimate_delay(position, activation, t_s=t_s)
+        except ValueError as exc:
+            log(f"babbling: command delay not estimated ({exc}); keeping {self.ticks} tick(s)")
+            return
+        self.estimate = est
+        if not est.reliable:
+            log(f"babbling: {est.describe()}; keeping {self.ticks} tick(s)")
+            return
+        self.ticks = est.ticks
+        kp, kv = gains()
+        log(f"babbling: {est.describe()}; feedback kp {kp:.0f} kv {kv:.1f}")
+
+    def feedback(self, fb, lag_ticks: int):
+        """``fb`` (a FeedbackConfig) with its gains slowed for this delay (:func:`delayed_gains`)."""
+        if self.ticks == 0:
+            return fb
+        kp, kv, ki = delayed_gains(fb.kp, fb.kv, fb.ki, lag_ticks, self.ticks)
+        return replace(fb, kp=kp, kv=kv, ki=ki)
+
+
 __all__ = ["DEFAULT_TAPS", "MIN_CONFIDENCE", "MIN_PEAK_RATIO", "MIN_RELIABLE_TICKS",
-           "DelayEstimate", "delayed_gains", "estimate_delay"]
+           "CommandDelay", "DelayEstimate", "delayed_gains", "estimate_delay"]

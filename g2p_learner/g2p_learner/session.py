@@ -26,9 +26,10 @@ import numpy as np
 
 from g2p_common.names import N_JOINTS, N_TENDONS
 from g2p_learner.babbling import BabbleConfig, BabbleSchedule
+from g2p_learner.components.integral_feedback import from_trial as integral_from_trial
 from g2p_learner.contexts import ContextConfig, ContextLibrary, EarlySwitch
 from g2p_learner.dataset import Dataset, Segment, Smoothing, Weighting
-from g2p_learner.delay import DelayEstimate, delayed_gains, estimate_delay
+from g2p_learner.delay import CommandDelay, DelayEstimate
 from g2p_learner.inverse_map import InverseMaps, MapConfig
 from g2p_learner.param_names import param_name
 from g2p_learner.presets import PRESET_NAMES, preset_settings
@@ -417,8 +418,7 @@ class LearnerSession:
         self.log = log
         # Command delay beyond the reference plant's, in ticks: fixed by the settings, or
         # measured from each babbling run (g2p_learner.delay).
-        self.delay_ticks = max(config.delay_ticks, 0)
-        self.delay: DelayEstimate | None = None
+        self.command_delay = CommandDelay(config.delay_ticks)
         self.dataset = Dataset(config.lag_ticks, config.smoothing(), config.limit_margin)
         self.maps: InverseMaps | None = None
         self.contexts = ContextLibrary()
@@ -445,13 +445,23 @@ class LearnerSession:
         self.dataset.limit_margin_rad = config.limit_margin
         self.config = config
 
+    @property
+    def delay_ticks(self) -> int:
+        """The command delay in use, in ticks beyond the reference plant's (g2p_learner.delay)."""
+        return self.command_delay.ticks
+
+    @delay_ticks.setter
+    def delay_ticks(self, ticks: int) -> None:
+        self.command_delay.ticks = int(ticks)
+
+    @property
+    def delay(self) -> DelayEstimate | None:
+        """The last babbling run's delay estimate (None: none made)."""
+        return self.command_delay.estimate
+
     def feedback_config(self) -> FeedbackConfig:
         """The trials' feedback settings, with the gains slowed for a delay beyond the reference's."""
-        fb = self.config.feedback_config()
-        if self.delay_ticks == 0:
-            return fb
-        kp, kv, ki = delayed_gains(fb.kp, fb.kv, fb.ki, self.config.lag_ticks, self.delay_ticks)
-        return replace(fb, kp=kp, kv=kv, ki=ki)
+        return self.command_delay.feedback(self.config.feedback_config(), self.config.lag_ticks)
 
     @property
     def dt_s(self) -> float:
@@ -489,10 +499,8 @@ class LearnerSession:
                                "on babbling)")
         check_duration(duration_s, "trial duration")
         phase = _Phase(REFINE, float(duration_s))
-        fb = self.feedback_config()
-        if self.trials_done < self.config.ki_after:
-            fb = replace(fb, ki=0.0)
         number = self.trials_done + 1
+        fb = integral_from_trial(self.feedback_config(), number, self.config.ki_after)
         recovery_babble = BabbleSchedule(N_TENDONS, self.config.babble(), self.config.seed * 1009 + number)
         ff = self._feedforward_for(sample, period_s) if fb.enabled else None
         phase.controller = TrialController(self.maps, sample, fb, self.dt_s, self.config.lag_ticks * self.dt_s,
@@ -668,7 +676,8 @@ class LearnerSession:
         Raises:
             RequestError: if the record is too short to train on.
         """
-        self._measure_delay(seg)
+        self.command_delay.babbled(seg.position, seg.activation, seg.t_s, self.config.delay_ticks, self.log,
+                                   lambda: (self.feedback_config().kp, self.feedback_config().kv))
         try:
             n_new = self.dataset.append(seg)
         except ValueError as exc:
@@ -694,25 +703,6 @@ class LearnerSession:
         self.log(f"babbling: {len(seg)} ticks, {n_new} pairs, data set {len(self.dataset)}, "
                  f"loss {loss:.5f}, training {secs:.2f} s")
         return BabbleOutcome(n_new, len(self.dataset), loss, secs, float(seg.t_s[0]), float(seg.t_s[-1]))
-
-    def _measure_delay(self, seg: Segment) -> None:
-        """With ``delay_ticks`` -1, estimate the command delay from a babbling record (the
-        feedback gains of the next trials follow it). An estimate that is not reliable (too short
-        a record, no clear peak, too few joints agreeing; g2p_learner.delay) keeps the delay in use."""
-        if self.config.delay_ticks >= 0:
-            return
-        try:
-            est = estimate_delay(seg.position, seg.activation, t_s=seg.t_s)
-        except ValueError as exc:
-            self.log(f"babbling: command delay not estimated ({exc}); keeping {self.delay_ticks} tick(s)")
-            return
-        self.delay = est
-        if not est.reliable:
-            self.log(f"babbling: {est.describe()}; keeping {self.delay_ticks} tick(s)")
-            return
-        self.delay_ticks = est.ticks
-        fb = self.feedback_config()
-        self.log(f"babbling: {est.describe()}; feedback kp {fb.kp:.0f} kv {fb.kv:.1f}")
 
     def learn_trial(self, seg: Segment, retrain: bool = True, rmse: float = float("nan"),
                     stuck_legs: np.ndarray | None = None, threads: int = 0) -> tuple[float, float]:
@@ -934,7 +924,7 @@ class LearnerSession:
             maps.set_config(self.config.maps())
         if dataset.lag_ticks != self.config.lag_ticks or dataset.smoothing != self.config.smoothing():
             dataset.set_pairing(self.config.lag_ticks, self.config.smoothing())
-        self.delay_ticks = max(delay, 0)
+        self.command_delay.ticks = max(delay, 0)
         self.dataset, self.maps, self.outcomes, self.contexts = dataset, maps, outcomes, contexts
         self.memory = memory
         self.trials_done, self.babbles_done = trials_done, babbles_done

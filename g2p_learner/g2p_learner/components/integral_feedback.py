@@ -17,11 +17,18 @@ Settings (group ``feedback``): ``ki`` (1/s^3, 0 = off), ``ki_after``, ``integral
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from g2p_common.arrays import clip
 from g2p_common.names import N_JOINTS
 from g2p_learner.tick import Tick, TickComponent
+
+
+def from_trial(fb, trial: int, ki_after: int):
+    """The feedback settings of trial ``trial`` (1-based): no integral in the first ``ki_after`` trials."""
+    return fb if trial > ki_after or fb.ki == 0 else replace(fb, ki=0.0)
 
 
 class IntegralFeedback(TickComponent):
