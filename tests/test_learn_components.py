@@ -209,3 +209,18 @@ def test_the_command_delay_slows_the_gains_only_when_there_is_one():
     short.babbled(np.zeros((10, 8)), np.zeros((10, 12)), np.arange(10) * 0.01, -1, log=lines.append,
                   gains=lambda: (0, 0))
     assert short.ticks == 0 and lines and "not estimated" in lines[0]
+
+
+def test_the_task_memory_gives_a_trial_its_conditions_feedforward_for_the_task():
+    from g2p_learner.task_memory import TaskMemory
+
+    mem = TaskMemory()
+    args = dict(sample=lambda t: (np.sin(np.atleast_1d(t))[:, None] * np.ones(8), None, None), dt_s=0.01)
+    assert mem.for_trial(0.0, 0, 5, period_s=1.0, condition=0, **args) is None  # off
+    assert mem.for_trial(0.25, 2, 1, period_s=1.0, condition=0, **args) is None  # before its first trial
+    assert mem.for_trial(0.25, 0, 1, period_s=None, condition=0, **args) is None  # no cycle
+    ff = mem.for_trial(0.25, 2, 2, period_s=1.0, condition=0, **args)
+    assert ff is not None and mem.for_trial(0.25, 2, 3, period_s=1.0, condition=0, **args) is ff
+    other = mem.for_trial(0.25, 2, 3, period_s=2.0, condition=0, **args)  # another task: a new memory
+    assert other is not ff and mem.by_condition == {0: other}
+    assert mem.for_condition(1, other, 0.01) is not other and mem.for_condition(0, other, 0.01) is other

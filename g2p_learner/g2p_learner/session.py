@@ -13,7 +13,6 @@ class, so what is tuned in-process is what runs over the graph.
 """
 from __future__ import annotations
 
-import copy
 import json
 import os
 import shutil
@@ -34,8 +33,7 @@ from g2p_learner.inverse_map import InverseMaps, MapConfig
 from g2p_learner.param_names import param_name
 from g2p_learner.presets import PRESET_NAMES, preset_settings
 from g2p_learner.refinement import FeedbackConfig, TrialController, TrialLog
-from g2p_learner.task_memory import Feedforward, MemoryConfig, load_memory, save_memory
-from g2p_learner.tick import LEG_OF_JOINT
+from g2p_learner.task_memory import MemoryConfig, TaskMemory, load_memory, save_memory
 
 IDLE, BABBLE, REFINE = 0, 1, 2  # the Activation message's mode constants
 MAX_PHASE_S = 3600.0
@@ -422,7 +420,7 @@ class LearnerSession:
         self.dataset = Dataset(config.lag_ticks, config.smoothing(), config.limit_margin)
         self.maps: InverseMaps | None = None
         self.contexts = ContextLibrary()
-        self.memory: dict[int, Feedforward] = {}  # task memory per condition
+        self.task_memory = TaskMemory()  # per condition
         self.trials_done = 0
         self.outcomes: list[TrialOutcome] = []
         self.babbles_done = 0
@@ -458,6 +456,15 @@ class LearnerSession:
     def delay(self) -> DelayEstimate | None:
         """The last babbling run's delay estimate (None: none made)."""
         return self.command_delay.estimate
+
+    @property
+    def memory(self) -> dict:
+        """The task memory per condition (g2p_learner.task_memory.Feedforward by condition index)."""
+        return self.task_memory.by_condition
+
+    @memory.setter
+    def memory(self, by_condition: dict) -> None:
+        self.task_memory.by_condition = by_condition
 
     def feedback_config(self) -> FeedbackConfig:
         """The trials' feedback settings, with the gains slowed for a delay beyond the reference's."""
@@ -502,7 +509,9 @@ class LearnerSession:
         number = self.trials_done + 1
         fb = integral_from_trial(self.feedback_config(), number, self.config.ki_after)
         recovery_babble = BabbleSchedule(N_TENDONS, self.config.babble(), self.config.seed * 1009 + number)
-        ff = self._feedforward_for(sample, period_s) if fb.enabled else None
+        c = self.config
+        ff = self.task_memory.for_trial(c.task_memory_gain, c.task_memory_after, self.trials_done, sample, period_s,
+                                        self.contexts.current, self.dt_s) if fb.enabled else None
         phase.controller = TrialController(self.maps, sample, fb, self.dt_s, self.config.lag_ticks * self.dt_s,
                                            float(duration_s), period_s, self.dataset.joint_ends(), recovery_babble,
                                            ff)
@@ -624,9 +633,7 @@ class LearnerSession:
         ff = phase.controller.feedforward
         if ff is not None:
             # The body that came back has its own task memory (or none yet).
-            mine = self.memory.get(p.context)
-            phase.controller.feedforward = mine if mine is not None and mine.matches(ff.key, ff.period_s) \
-                else Feedforward(ff.key, ff.period_s, self.dt_s)
+            phase.controller.feedforward = self.task_memory.for_condition(p.context, ff, self.dt_s)
         self.log(f"trial {self.trials_done + 1}, {elapsed_s:.2f} s in: {p.describe()}: stored condition "
                  f"{p.context} runs the rest of the trial")
 
@@ -756,37 +763,6 @@ class LearnerSession:
             return c.learning_rate_refine if self.trials_done > c.learning_rate_refine_after else c.learning_rate
         return c.learning_rate_refine if own > c.context_learning_rate_after else c.learning_rate
 
-    def _feedforward_for(self, sample, period_s: float | None) -> Feedforward | None:
-        """The task memory of this task and condition (a new, empty one for a task not seen before)."""
-        if self.config.task_memory_gain <= 0 or not period_s or self.trials_done < self.config.task_memory_after:
-            return None
-        key = Feedforward.task_key(sample, period_s)
-        ff = self.memory.get(self.contexts.current)
-        if ff is None or not ff.matches(key, period_s):
-            ff = Feedforward(key, period_s, self.dt_s)
-            self.memory[self.contexts.current] = ff
-        return ff
-
-    def _learn_memory(self, ctl: TrialController, context: int) -> None:
-        """Update the task memory from a trial's feedback trace, for the condition the trial went to.
-
-        ``context`` ran the trial. If the library kept the trial there, its memory learns; if it
-        started a new condition, the new one starts from that memory, learned on; if the next
-        trial tries a stored condition, that one keeps its own and nothing is learned.
-        """
-        if not ctl.trace_t:
-            return
-        now = self.contexts.current
-        if now != context and now in self.memory:
-            return
-        ff = ctl.feedforward if now == context else copy.deepcopy(ctl.feedforward)
-        ok = np.array(ctl.trace_ok)
-        ok &= (ctl.leg_recoveries == 0)[LEG_OF_JOINT][None, :]  # a leg that got stuck teaches nothing
-        used = ff.update(np.array(ctl.trace_t), np.array(ctl.trace_fb), ok, self.config.memory_config(), self.dt_s)
-        self.memory[now] = ff
-        self.log(f"trial {self.trials_done}: task memory learned from {used} ticks ({ff.updates} trial(s) so far; "
-                 f"largest feedforward {np.abs(ff.values).max():.1f} rad/s^2)")
-
     def _condition_trials(self) -> int | None:
         """The current condition's own trials while the library holds more than one (else None)."""
         if not (self.config.contexts and self.contexts.count > 1):
@@ -846,7 +822,12 @@ class LearnerSession:
         loss, secs = self.learn_trial(seg, retrain, float(np.mean(rmse)),
                                       None if ctl is None else ctl.leg_recoveries > 0, threads)
         if ctl is not None and ctl.feedforward is not None and k is None:
-            self._learn_memory(ctl, phase.memory_context)
+            learned = self.task_memory.learn(ctl, phase.memory_context, self.contexts.current,
+                                             self.config.memory_config(), self.dt_s)
+            if learned is not None:
+                ff, used = learned
+                self.log(f"trial {self.trials_done}: task memory learned from {used} ticks ({ff.updates} trial(s) "
+                         f"so far; largest feedforward {np.abs(ff.values).max():.1f} rad/s^2)")
         out = TrialOutcome(number, phase.kind, float(log.t_s[0]), float(log.t_s[-1]), [float(v) for v in rmse],
                            float(np.mean(rmse)), len(self.dataset), loss, secs, phase.feedback, len(log),
                            ctl.recoveries if ctl is not None else 0, ctl.recovery_s if ctl is not None else 0.0,

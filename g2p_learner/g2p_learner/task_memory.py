@@ -24,6 +24,7 @@ one plant condition.
 """
 from __future__ import annotations
 
+import copy
 import math
 import os
 import zipfile
@@ -146,6 +147,61 @@ class Feedforward:
         ff.values = values
         ff.updates = int(state["updates"])
         return ff
+
+
+class TaskMemory:
+    """A learner's task memory between trials: one :class:`Feedforward` per plant condition (the
+    condition library's index; 0 without it).
+
+    :meth:`for_trial` gives a trial its feedforward, :meth:`learn` updates it from the trial's
+    trace (:class:`TaskMemoryInput`), :meth:`for_condition` picks another condition's when the
+    library switches mid-trial.
+    """
+
+    def __init__(self) -> None:
+        self.by_condition: dict[int, Feedforward] = {}
+
+    def for_trial(self, gain: float, after: int, trials_done: int, sample, period_s: float | None, condition: int,
+                  dt_s: float) -> Feedforward | None:
+        """This task's memory in ``condition`` (a new, empty one for a task not seen before); None while it is
+        off (``gain`` 0), for a task without a period, or in the first ``after`` trials."""
+        if gain <= 0 or not period_s or trials_done < after:
+            return None
+        key = Feedforward.task_key(sample, period_s)
+        ff = self.by_condition.get(condition)
+        if ff is None or not ff.matches(key, period_s):
+            ff = Feedforward(key, period_s, dt_s)
+            self.by_condition[condition] = ff
+        return ff
+
+    def for_condition(self, condition: int, running: Feedforward, dt_s: float) -> Feedforward:
+        """The memory of ``condition`` for the task ``running`` follows (a new one if it has none)."""
+        mine = self.by_condition.get(condition)
+        return mine if mine is not None and mine.matches(running.key, running.period_s) \
+            else Feedforward(running.key, running.period_s, dt_s)
+
+    def learn(self, ctl, ran_in: int, now: int, config: MemoryConfig, dt_s: float) -> tuple[Feedforward, int] | None:
+        """Update the memory from a trial's trace, for the condition the trial went to.
+
+        ``ctl`` is the trial's controller, ``ran_in`` the condition that ran the trial, ``now``
+        the condition the library holds after it. If the library kept the trial there, its memory
+        learns; if it started a new condition, the new one starts from that memory, learned on;
+        if the next trial tries a stored condition, that one keeps its own and nothing is
+        learned. Ticks of a leg that needed a recovery teach nothing.
+
+        Returns:
+            (the memory that learned, the ticks it learned from), or None.
+        """
+        if not ctl.trace_t:
+            return None
+        if now != ran_in and now in self.by_condition:
+            return None
+        ff = ctl.feedforward if now == ran_in else copy.deepcopy(ctl.feedforward)
+        ok = np.array(ctl.trace_ok)
+        ok &= (ctl.leg_recoveries == 0)[LEG_OF_JOINT][None, :]  # a leg that got stuck teaches nothing
+        used = ff.update(np.array(ctl.trace_t), np.array(ctl.trace_fb), ok, config, dt_s)
+        self.by_condition[now] = ff
+        return ff, used
 
 
 class TaskMemoryInput(TickComponent):
