@@ -5,14 +5,17 @@ ahead (``lag_ticks`` ticks, the same lag the training pairs use: the activation 
 up in the kinematics that much later), adds feedback from the measured angles, and asks each
 leg's map for its activations:
 
-    q_in   = q_d(t + L)   (or the measured angle, with measured_position)
+    q_in   = q_d(t + L)
     q'_in  = q'_d(t + L)
-    q''_in = q''_d(t + L) + kv e' + kp e + ki integral(e)
+    q''_in = q''_d(t + L) + kv e' + kp e
 
 with e = q_d(t) - q(t) and e' = q'_d(t) - q'(t), q' of the measured angles estimated causally
 (:class:`g2p_common.kinematics.CausalDifferentiator`). With feedback off the maps see the
 desired kinematics alone. The error of a trial is the per-joint RMSE of the angles over the
-last half of the trial.
+last half of the trial. That is the paper's trial; the additions that change it (an integral
+term, the measured angle as the position input, the task memory's feedforward, answer
+shaping, stuck-leg recovery) are components (:mod:`g2p_learner.components`) that the
+controller calls at the hooks of :mod:`g2p_learner.tick`, only when they are on.
 
 A trial starts from wherever the legs rest. So that the first instants do not ask for a leap,
 the reference the controller follows starts at the measured pose and blends into the task
