@@ -83,8 +83,11 @@ def run_curriculum(case: str = "default") -> dict:
     }
 
 
-@pytest.mark.golden  # always in scripts/test.sh --quick
-@pytest.mark.parametrize("case", list(CASES))
+# The default case is always in scripts/test.sh --quick (marker golden); the other two, 20 s
+# together, in the full suite.
+@pytest.mark.parametrize("case", [pytest.param("default", marks=pytest.mark.golden),
+                                  pytest.param("paper", marks=pytest.mark.slow),
+                                  pytest.param("all_from_trial_1", marks=pytest.mark.slow)])
 def test_short_curriculum_matches_golden(case):
     stored = json.loads(GOLDEN.read_text())[case]
     got = run_curriculum(case)
