@@ -41,7 +41,7 @@ def _parse() -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--sampler", choices=("cycle", "task"), default="cycle",
                    help="what the trials follow: cycle = the task's published cycle (360 points) through "
-                        "trajectory_gen.cycle.CycleSampler, as the learner node does; task = the task's own sample")
+                        "g2p_common.cycle.CycleSampler, as the learner node does; task = the task's own sample")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="learner setting")
     p.add_argument("--retrain", default="", metavar="DIR", help="time retraining on DIR/dataset.npz and DIR/maps.pt")
     p.add_argument("--repeat", type=int, default=3, help="retrainings to time (with --retrain)")
@@ -92,7 +92,7 @@ def main() -> int:
     rig = pipeline.InProcessRig(learner, PlantConfig(seed=args.seed), log=lambda _line: None)
     session = rig.session
     if args.sampler == "cycle":
-        from trajectory_gen.cycle import CycleSampler
+        from g2p_common.cycle import CycleSampler
 
         c = rig.task.cycle(360)
         sample = CycleSampler(c.times_s, c.q, c.qd, c.qdd, c.period_s, c.kind).sample

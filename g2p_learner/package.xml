@@ -13,8 +13,8 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
-  <!-- the learner samples the task with trajectory_gen.cycle and ticks on quad_sim_driver's
-       events executor; the in-process pipeline and the oracle use the plant and the tension PI -->
+  <!-- the learner node needs only g2p_msgs and g2p_common (in g2p_msgs); the in-process rig,
+       the single-process stack, the sweeps and the oracle use the tasks, the plant and the tension PI -->
   <exec_depend>trajectory_gen</exec_depend>
   <exec_depend>quad_sim_driver</exec_depend>
   <exec_depend>quad_hw_bridge</exec_depend>

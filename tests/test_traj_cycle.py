@@ -6,8 +6,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from g2p_common.cycle import CycleError, CycleSampler, arrays_from_msg
 from g2p_common.names import JOINT_NAMES
-from trajectory_gen.cycle import CycleError, CycleSampler, arrays_from_msg
 from trajectory_gen.tasks import make_task
 
 FEATURES = (1.0, 0.8, 1.2, 0.9, 1.1, 0.7, 1.0, 1.3, 0.6, 1.0)

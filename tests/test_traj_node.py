@@ -12,9 +12,9 @@ from rclpy.parameter import Parameter
 from rosnode import TestNode
 from trajectory_msgs.msg import JointTrajectory
 
+from g2p_common.cycle import CycleSampler
 from g2p_common.names import JOINT_NAMES
 from g2p_common.qos import LATCHED
-from trajectory_gen.cycle import CycleSampler
 from trajectory_gen.tasks import make_task
 
 pytestmark = pytest.mark.ros

@@ -7,7 +7,7 @@ Wiring only; the learning lives in :mod:`g2p_learner.session` (and the modules i
   between phases, so the lockstep graph keeps running), and during a trial also one
   ``/g2p/desired`` with the task's kinematics at that stamp.
 - ``/trajectory/cycle`` (latched) gives the task; trials follow the cycle received last
-  (sampled with ``trajectory_gen.cycle.CycleSampler``).
+  (sampled with ``g2p_common.cycle.CycleSampler``).
 - Jobs: the services ``/g2p/babble`` (g2p_msgs/srv/Babble) and ``/g2p/refine``
   (g2p_msgs/srv/Refine), and beside them the actions ``/g2p/babbling``
   (g2p_msgs/action/Babbling) and ``/g2p/refinement`` (g2p_msgs/action/Refinement), which do
@@ -73,6 +73,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 from trajectory_msgs.msg import JointTrajectory
 
+from g2p_common.cycle import CycleError, CycleSampler
 from g2p_common.names import JOINT_NAMES, N_JOINTS
 from g2p_common.node_main import run_node, spin_until_shutdown
 from g2p_common.params import ParamBinder
@@ -90,7 +91,6 @@ from g2p_learner.session import (
 from g2p_msgs.action import Babbling, Refinement
 from g2p_msgs.msg import Activation, QuadKinematics, TrialResult
 from g2p_msgs.srv import Babble, Refine
-from trajectory_gen.cycle import CycleError, CycleSampler
 
 BABBLE_SERVICE, REFINE_SERVICE = "/g2p/babble", "/g2p/refine"
 BABBLING_ACTION, REFINEMENT_ACTION = "/g2p/babbling", "/g2p/refinement"

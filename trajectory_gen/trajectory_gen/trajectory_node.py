@@ -12,7 +12,7 @@ k = 0..n-1, with positions, velocities and accelerations; ``header.frame_id`` = 
 ``header.stamp`` = when the cycle was made. Republished after every accepted parameter change.
 A change that makes the task malformed or leave the joint ranges is refused with the reason
 (and a node started with such parameters exits with status 2 and the reason).
-See :mod:`trajectory_gen.cycle` to turn a received cycle back into a sampler.
+See :mod:`g2p_common.cycle` to turn a received cycle back into a sampler.
 """
 from __future__ import annotations
 

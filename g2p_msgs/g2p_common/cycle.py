@@ -4,7 +4,7 @@ Pure module (numpy only): the learner imports :class:`CycleSampler` to follow th
 receives on ``/trajectory/cycle`` (a ``trajectory_msgs/JointTrajectory``), without knowing
 how the task was made:
 
-    from trajectory_gen.cycle import CycleSampler, arrays_from_msg
+    from g2p_common.cycle import CycleSampler, arrays_from_msg
     sampler = CycleSampler.from_msg(msg)            # or from_msg_arrays(times, q, qd, qdd)
     q, qd, qdd = sampler.sample(t_s)                # any t_s; periodic with sampler.period_s
 
