@@ -61,6 +61,13 @@ class Procs:
         self._procs.append((proc, log, name))
         return proc
 
+    def named(self, name: str) -> subprocess.Popen:
+        """The process started last under ``name``."""
+        for p, _, n in reversed(self._procs):
+            if n == name:
+                return p
+        raise KeyError(f"no process {name!r} started here")
+
     def output(self, proc: subprocess.Popen) -> str:
         for p, log, _ in self._procs:
             if p is proc:

@@ -71,12 +71,25 @@ class ActionProbe:
         self.client = ActionClient(tn.node, action_type, name)
         self.feedback: list = []
 
-    def send(self, goal: Any, timeout_s: float = 60):
-        """Send a goal; return its handle (``.accepted`` says whether it was)."""
+    def send(self, goal: Any, timeout_s: float = 60, resend_s: float | None = None):
+        """Send a goal; return its handle (``.accepted`` says whether it was).
+
+        ``resend_s``: for a goal the server refuses (so that a second copy does no harm), send it
+        again when this long passes without an answer. A client's first request can go
+        unanswered for good when the server has not matched the client's reply reader yet (a
+        client just made, on a loaded machine: Fast DDS, ros2/ros2#502).
+        """
         if not self.client.wait_for_server(timeout_sec=timeout_s):
             raise TimeoutError(f"action {self.name} did not appear within {timeout_s} s")
-        future = self.client.send_goal_async(goal, feedback_callback=lambda m: self.feedback.append(m.feedback))
-        return wait_future(future, timeout_s, f"goal of {self.name}")
+        deadline = time.monotonic() + timeout_s
+        while True:
+            future = self.client.send_goal_async(goal, feedback_callback=lambda m: self.feedback.append(m.feedback))
+            left = deadline - time.monotonic()
+            try:
+                return wait_future(future, left if resend_s is None else min(resend_s, left), f"goal of {self.name}")
+            except TimeoutError:
+                if resend_s is None or time.monotonic() >= deadline:
+                    raise
 
     def result(self, handle, timeout_s: float = 300):
         """(status, result) of an accepted goal."""

@@ -17,7 +17,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from g2p_common import qos
 from g2p_common.names import JOINT_NAMES, TENDON_NAMES
-from g2p_common.timeutil import ns_to_stamp, stamp_to_ns, stamp_to_s
+from g2p_common.timeutil import ns_to_stamp, stamp_to_ns
 from g2p_msgs.msg import MotorCommand, TendonState
 from quad_hw_bridge.link import DaqLink, LinkConfig
 from quad_hw_bridge.loopback import free_tcp_endpoint
@@ -86,8 +86,12 @@ def test_bridge_offers_the_drivers_names_and_forwards_commands(procs):
         js = tn.collect("/quad/joint_states", JointState, 50, 40.0, qos.CONTROL)
         assert len(js) == 50
         assert list(js[-1].name) == list(JOINT_NAMES) and len(js[-1].velocity) == 8
-        stamps = np.array([stamp_to_s(m.header.stamp) for m in js])
-        assert np.all(np.diff(stamps) > 0)
+        # Strictly increasing, in ns: while the bridge's clock map converges (the first frames of a
+        # session, arriving late on a loaded machine) stamps may be 1 ns apart, which float seconds
+        # of wall time cannot resolve.
+        stamps_ns = np.array([stamp_to_ns(m.header.stamp) for m in js])
+        assert np.all(np.diff(stamps_ns) > 0)
+        stamps = stamps_ns * 1e-9
         assert np.median(np.diff(stamps)) == pytest.approx(0.01, rel=0.2)  # the DAQ's 100 Hz sample times
         assert abs(stamps[-1] - time.time()) < 5.0  # wall time, not sim time
         ts = tn.collect("/quad/tendon_state", TendonState, 1, 10.0, qos.CONTROL)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import threading
 
 import pytest
@@ -31,6 +32,20 @@ def _graph_starting_paused(procs, tmp_path, ck: str, learner_args=()):
                           driver_args=("-p", "start_paused:=true", "-p", "lockstep_timeout:=30.0"))
     wait_ready(procs, learner)
     return learner
+
+
+_TIMEOUT = re.compile(r"no motor command for t=([0-9.]+) s within")
+
+
+def _ticks_lost(procs, end_s: float) -> list[float]:
+    """Sim times before ``end_s`` at which the last graph's driver went on without a command.
+
+    In lockstep every tick waits for its command; on a loaded machine a message of a graph
+    that has just come up can be lost (its subscriber not matched yet), and after its lockstep
+    timeout the driver holds the last command and goes on: that run is no longer tick for tick
+    the other one.
+    """
+    return [float(t) for t in _TIMEOUT.findall(procs.output(procs.named("sim_driver"))) if float(t) < end_s]
 
 
 def _resume(tn: TestNode) -> None:
@@ -65,26 +80,42 @@ def test_the_actions_learn_as_the_services_under_one_seed(procs, tmp_path):
     with TestNode("caller") as tn:
         babbling = ActionProbe(tn, Babbling, "/g2p/babbling")
         refinement = ActionProbe(tn, Refinement, "/g2p/refinement")
+        lost = []
         _graph_starting_paused(procs, tmp_path, "ck_action")
         babbled_a = _by_action(babbling, tn, Babbling.Goal(**babble))
+        lost += _ticks_lost(procs, babble["duration"])
         learner = _graph_starting_paused(procs, tmp_path, "ck_service")
         babbled_s = _by_service(procs, learner, tn, Babble, "/g2p/babble", Babble.Request(**babble),
                                 "babbling for 3 s")
+        lost += _ticks_lost(procs, babble["duration"])
         # A trial each, from the checkpoint of each babbling run, on a fresh paused graph.
         _graph_starting_paused(procs, tmp_path, "ck_action", resume)
         refined_a = _by_action(refinement, tn, Refinement.Goal(**trials))
+        refine_end_s = trials["trial_duration"] + 2.0  # and its closing blend
+        lost += _ticks_lost(procs, refine_end_s)
         learner = _graph_starting_paused(procs, tmp_path, "ck_service", resume)
         refined_s = _by_service(procs, learner, tn, Refine, "/g2p/refine", Refine.Request(**trials),
                                 "trial 1/1: 2 s of trot from the next tick")
+        lost += _ticks_lost(procs, refine_end_s)
 
-    # The same ticks, the same data, the same maps.
-    assert (babbled_a.samples, babbled_a.train_loss) == (babbled_s.samples, babbled_s.train_loss)
-    assert babbled_a.trained
-    assert babbled_a.message.rsplit(" in ", 1)[0] == babbled_s.message.rsplit(" in ", 1)[0]  # but the training time
+    assert babbled_a.trained and babbled_s.success
     assert refined_a.trials_completed == 1 and [r.trial for r in refined_a.results] == [1]
-    assert list(refined_a.rmse_mean) == list(refined_s.rmse_mean)
-    assert [(r.dataset_size, r.train_loss) for r in refined_a.results] == \
-        [(r.dataset_size, r.train_loss) for r in refined_s.results]
+    a = [babbled_a.samples, babbled_a.train_loss, *refined_a.rmse_mean,
+         *((r.dataset_size, r.train_loss) for r in refined_a.results)]
+    s = [babbled_s.samples, babbled_s.train_loss, *refined_s.rmse_mean,
+         *((r.dataset_size, r.train_loss) for r in refined_s.results)]
+    if not lost:
+        # The same ticks, the same data, the same maps: to the last bit.
+        assert a == s
+        assert babbled_a.message.rsplit(" in ", 1)[0] == babbled_s.message.rsplit(" in ", 1)[0]  # but the time
+    else:
+        # A tick went on without its command (logged by the driver): the same learning a few
+        # ticks apart, so about the same amount of data and the trial's RMSE within 5 % (training
+        # losses of a few hundred steps on data a tick apart differ more).
+        print(f"ticks that went on without their command, at sim t = {lost} s: compared a few ticks apart")
+        assert abs(babbled_a.samples - babbled_s.samples) <= 3
+        assert abs(refined_a.results[0].dataset_size - refined_s.results[0].dataset_size) <= 6
+        assert list(refined_a.rmse_mean) == pytest.approx(list(refined_s.rmse_mean), rel=0.05)
 
 
 def test_a_cancel_keeps_what_was_learned_and_bad_goals_are_rejected(procs, tmp_path):
@@ -93,9 +124,10 @@ def test_a_cancel_keeps_what_was_learned_and_bad_goals_are_rejected(procs, tmp_p
     with TestNode("action_caller") as tn:
         babbling = ActionProbe(tn, Babbling, "/g2p/babbling")
         refinement = ActionProbe(tn, Refinement, "/g2p/refinement")
+        # Goals the learner refuses: sent again if a first request of these new clients goes unanswered.
         for bad in (0.0, -1.0, math.nan, 1e7):
-            assert not babbling.send(Babbling.Goal(duration=bad, seed=1)).accepted, bad
-        assert not refinement.send(Refinement.Goal(trials=1, trial_duration=2.0)).accepted  # no maps yet
+            assert not babbling.send(Babbling.Goal(duration=bad, seed=1), resend_s=5).accepted, bad
+        assert not refinement.send(Refinement.Goal(trials=1, trial_duration=2.0), resend_s=5).accepted  # no maps yet
 
         # A cancelled babbling run is trained on what it recorded.
         handle = babbling.send(Babbling.Goal(duration=300.0, seed=12))
