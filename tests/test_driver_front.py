@@ -195,12 +195,10 @@ def test_state_goes_out_tendons_then_joints_with_the_given_stamp(front, probe):
     from g2p_common.timeutil import stamp_to_ns
     from g2p_msgs.msg import TendonState
 
-    order: list[str] = []
     got: dict[str, object] = {}
 
     def keep(kind):
         def cb(msg):
-            order.append(kind)
             got[kind] = msg
         return cb
 
@@ -208,11 +206,18 @@ def test_state_goes_out_tendons_then_joints_with_the_given_stamp(front, probe):
     probe.node.create_subscription(JointState, "/quad/joint_states", keep("joints"), qos.CONTROL)
     _wait(lambda: front.front.pub_joints.get_subscription_count() > 0
           and front.front.pub_tendon.get_subscription_count() > 0)
+    # The order of publishing (what the tension controller relies on: a tick's tensions before the
+    # joint states the learner answers). The order in which one subscriber's executor then takes
+    # two topics that are both ready is its own, so it is not what is checked.
+    published: list[str] = []
+    for kind, pub in (("tendon", front.front.pub_tendon), ("joints", front.front.pub_joints)):
+        real = pub.publish
+        pub.publish = lambda msg, kind=kind, real=real: (published.append(kind), real(msg))
     state = RobotState(time_s=1.5, position=np.arange(8) * 0.1, velocity=np.zeros(8), effort=np.zeros(8),
                        tension=np.full(12, 2.0), command=np.full(12, 0.5))
     front.front.publish_state(state, 1_500 * MS)
-    _wait(lambda: len(order) == 2)
-    assert order == ["tendon", "joints"]
+    assert published == ["tendon", "joints"]
+    _wait(lambda: len(got) == 2)
     assert list(got["joints"].name) == list(JOINT_NAMES) and list(got["tendon"].names) == list(TENDON_NAMES)
     assert stamp_to_ns(got["joints"].header.stamp) == stamp_to_ns(got["tendon"].header.stamp) == 1_500 * MS
     np.testing.assert_allclose(got["joints"].position, state.position)
