@@ -153,8 +153,12 @@ def test_the_task_memory_feeds_forward_and_traces_the_demand():
     assert ctl.trace_t == [0.0] and np.allclose(ctl.trace_fb[0], 5.0) and ctl.trace_ok[0].all()
     ctl.step(1.5, np.full(8, 0.05))  # after the trial's duration: fed forward, not traced
     assert len(ctl.trace_t) == 1
+    others = [c for c in ctl.components if c.name != "task_memory"]
     ctl.feedforward = None  # the session switching to a condition without a memory
     assert ctl.component("task_memory") is None and ctl.feedforward is None
+    assert ctl.components == others  # the same objects, their state kept
+    ctl.feedforward = ff
+    assert ctl.feedforward is ff and [c.name for c in ctl.components] == ["task_memory", *(c.name for c in others)]
 
 
 def test_recovery_babbles_a_stuck_leg_free_and_restarts_its_reference():
@@ -202,12 +206,12 @@ def test_the_command_delay_slows_the_gains_only_when_there_is_one():
     slowed = two.feedback(fb, 2)
     assert (slowed.kp, slowed.kv, slowed.ki) == pytest.approx((200.0, 20.0, 250.0))
     fixed = CommandDelay(3)
-    fixed.babbled(np.zeros((10, 8)), np.zeros((10, 12)), np.arange(10) * 0.01, 3, log=print, gains=lambda: (0, 0))
+    fixed.babbled(np.zeros((10, 8)), np.zeros((10, 12)), np.arange(10) * 0.01, 3, log=print, feedback=lambda: fb)
     assert fixed.ticks == 3 and fixed.estimate is None  # a fixed delay is not estimated
     lines = []
     short = CommandDelay(-1)
     short.babbled(np.zeros((10, 8)), np.zeros((10, 12)), np.arange(10) * 0.01, -1, log=lines.append,
-                  gains=lambda: (0, 0))
+                  feedback=lambda: fb)
     assert short.ticks == 0 and lines and "not estimated" in lines[0]
 
 

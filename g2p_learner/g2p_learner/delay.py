@@ -184,8 +184,9 @@ class CommandDelay:
         self.estimate: DelayEstimate | None = None
 
     def babbled(self, position: np.ndarray, activation: np.ndarray, t_s: np.ndarray, ticks_setting: int,
-                log, gains) -> None:
-        """Take a babbling record's estimate (with ``ticks_setting`` -1); ``gains()`` -> (kp, kv) for the log."""
+                log, feedback) -> None:
+        """Take a babbling record's estimate (with ``ticks_setting`` -1); ``feedback()`` gives the
+        feedback settings the new delay leads to, for the log."""
         if ticks_setting >= 0:
             return
         try:
@@ -198,8 +199,8 @@ class CommandDelay:
             log(f"babbling: {est.describe()}; keeping {self.ticks} tick(s)")
             return
         self.ticks = est.ticks
-        kp, kv = gains()
-        log(f"babbling: {est.describe()}; feedback kp {kp:.0f} kv {kv:.1f}")
+        fb = feedback()
+        log(f"babbling: {est.describe()}; feedback kp {fb.kp:.0f} kv {fb.kv:.1f}")
 
     def feedback(self, fb, lag_ticks: int):
         """``fb`` (a FeedbackConfig) with its gains slowed for this delay (:func:`delayed_gains`)."""

@@ -36,10 +36,11 @@ import numpy as np
 from g2p_common.arrays import clip
 from g2p_common.kinematics import CausalDifferentiator
 from g2p_common.names import N_JOINTS, N_TENDONS
-from g2p_learner.components import tick_components
+from g2p_learner.components import ORDER, tick_components
 from g2p_learner.components.answer_shaping import COCONTRACT_RIDGE
 from g2p_learner.dataset import N_LEGS, Segment
 from g2p_learner.inverse_map import InverseMaps
+from g2p_learner.task_memory import TaskMemoryInput
 from g2p_learner.tick import HOOKS, JOINT_IDX, TENDON_IDX, Tick, TickComponent, overrides, smoothstep, smoothstep_rates
 
 
@@ -214,7 +215,6 @@ class TrialController:
             self.centre = None
         self._blend_t0 = np.zeros(N_JOINTS)
         self._blend_end_s: float | None = None  # max(_blend_t0) + start_blend_s, None = to be computed
-        self._joint_ends, self._recovery_babble = joint_ends, babble
         self._wire(tick_components(feedback, self.dt_s, joint_ends, babble, feedforward))
 
     # ------------------------------------------------------------------ components
@@ -240,13 +240,16 @@ class TrialController:
 
     @feedforward.setter
     def feedforward(self, ff) -> None:
+        """Another feedforward for the rest of the trial; None takes the task memory out. The other
+        components keep their state."""
         mem = self._by_name.get("task_memory")
         if mem is not None and ff is not None:
             mem.feedforward = ff
-            return
-        if mem is None and ff is None:
-            return
-        self._wire(tick_components(self.fb, self.dt_s, self._joint_ends, self._recovery_babble, ff))
+        elif mem is not None:
+            self._wire([c for c in self.components if c is not mem])
+        elif ff is not None and self.fb.enabled:
+            self._wire(sorted([*self.components, TaskMemoryInput(ff, self.fb.stuck_error)],
+                              key=lambda c: ORDER.index(c.name)))
 
     def _count(self, name: str, attr: str, empty):
         c = self._by_name.get(name)
@@ -314,7 +317,7 @@ class TrialController:
         if t_s >= self._blend_end_s:
             return q, qd, qdd
         # Each joint blends from its own start (0, or the end of a recovery of its leg).
-        s = clip((t_s - self._blend_t0) / T, 0.0, 1.0)
+        s = self.blend_progress(t_s)
         # b(s) = 1 - (10 s^3 - 15 s^4 + 6 s^5): 1 -> 0 with zero slope and curvature at both ends.
         b = 1.0 - smoothstep(s)
         rise, curve = smoothstep_rates(s, T)

@@ -684,7 +684,7 @@ class LearnerSession:
             RequestError: if the record is too short to train on.
         """
         self.command_delay.babbled(seg.position, seg.activation, seg.t_s, self.config.delay_ticks, self.log,
-                                   lambda: (self.feedback_config().kp, self.feedback_config().kv))
+                                   self.feedback_config)
         try:
             n_new = self.dataset.append(seg)
         except ValueError as exc:
